@@ -1,0 +1,72 @@
+# regrind pipeline: `make all TASK=<scissors|screwdriver> HAND=<leap|wuji>` builds runs/<task>-<hand>/.
+# Each target is an artifact file, so make rebuilds exactly what is out of date.
+TASK ?= scissors
+HAND ?= leap
+SEED ?= 0
+RUN := runs/$(TASK)-$(HAND)
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+# stage options a user may override, e.g. make all RETARGET_OPTS="--method ik"
+SYNTH_OPTS ?=
+INGEST_OPTS ?=
+TRIANGULATE_OPTS ?=
+RETARGET_OPTS ?=
+AUGMENT_OPTS ?=
+
+# stages that exist in this checkout; `all` builds what they produce
+have = $(wildcard stages/$(1)/cli.py)
+ALL_TARGETS := $(if $(call have,synth),$(RUN)/capture/capture.json) \
+               $(if $(call have,ingest),$(RUN)/demo.mcap) \
+               $(if $(call have,triangulate),$(RUN)/demo3d.mcap) \
+               $(if $(call have,scene),$(RUN)/scene.xml) \
+               $(if $(call have,retarget),$(RUN)/reference.npz) \
+               $(if $(call have,augment),$(RUN)/augment.npz)
+
+SRC = $(shell find stages schemas assets -type f \( -name '*.py' -o -name '*.json' -o -name '*.yaml' -o -name '*.xml' \) 2>/dev/null)
+stage_src = $(wildcard stages/$(1)/*.py) $(wildcard stages/common/*.py stages/common/*/*.py)
+
+.PHONY: all setup test test-fast bench clean help
+all: $(ALL_TARGETS)
+	@echo "built $(RUN): $(notdir $(ALL_TARGETS))"
+
+help:
+	@echo "make setup                          create $(VENV) and install regrind with its test and wuji extras"
+	@echo "make all TASK=scissors HAND=leap    run every stage that exists for one task-hand pair"
+	@echo "make test                           the test suite"
+	@echo "make bench                          CPU benchmarks (tables + JSON in benchmarks/results/)"
+
+setup:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --upgrade pip
+	$(BIN)/python -m pip install -e '.[test,wuji]'
+
+$(RUN)/capture/capture.json: $(call stage_src,synth)
+	$(BIN)/regrind-synth --task $(TASK) --seed $(SEED) --out $(RUN)/capture --force $(SYNTH_OPTS)
+
+$(RUN)/demo.mcap: $(RUN)/capture/capture.json $(call stage_src,ingest)
+	$(BIN)/regrind-ingest capture $(RUN)/capture --out $@ --force $(INGEST_OPTS)
+
+$(RUN)/demo3d.mcap: $(RUN)/demo.mcap $(call stage_src,triangulate)
+	$(BIN)/regrind-triangulate $< --out $@ --seed $(SEED) --force $(TRIANGULATE_OPTS)
+
+$(RUN)/scene.xml: $(call stage_src,scene) $(shell find assets -type f 2>/dev/null)
+	$(BIN)/regrind-scene --task $(TASK) --hand $(HAND) --out $@ --force
+
+$(RUN)/reference.npz: $(RUN)/demo3d.mcap $(RUN)/scene.xml $(call stage_src,retarget)
+	$(BIN)/regrind-retarget run $< --task $(TASK) --hand $(HAND) --out $@ --force $(RETARGET_OPTS)
+
+$(RUN)/augment.npz: $(RUN)/reference.npz $(call stage_src,augment)
+	$(BIN)/regrind-augment $< --out $@ --seed $(SEED) --force $(AUGMENT_OPTS)
+
+test:
+	$(BIN)/python -m pytest -n 2 --dist loadfile -q
+
+test-fast:
+	$(BIN)/python -m pytest -q -m "not slow and not mjx"
+
+bench:
+	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf runs/$(TASK)-$(HAND)

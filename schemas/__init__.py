@@ -1,0 +1,39 @@
+"""Versioned schemas, one JSON file per artifact kind (`<name>.schema.json`).
+
+A schema file describes one artifact kind in a small declarative form that the artifact library
+checks (`stages.common.schema`):
+
+- ``name``, ``version`` (semver; readers reject an unknown major), ``container`` (mcap|npz|json|dir);
+- ``arrays`` (npz) or ``channels`` (mcap, each with ``fields``): per field its ``shape`` (ints or
+  dimension symbols such as ``"T"`` that must agree), ``dtype`` (float|int|bool|str), ``unit`` (SI),
+  ``range`` (plausible values; catches millimetres labelled as metres), ``required``, ``monotonic``;
+- ``meta``: a JSON Schema for the header's free-form ``meta`` object.
+
+For MCAP the JSON Schema of each channel's messages is derived from ``fields`` and registered in
+the file, so any MCAP tool can decode it.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+
+SCHEMA_DIR = Path(__file__).resolve().parent
+
+
+def available() -> list[str]:
+    return sorted(p.name.removesuffix(".schema.json") for p in SCHEMA_DIR.glob("*.schema.json"))
+
+
+@lru_cache(maxsize=None)
+def _load(name: str) -> str:
+    path = SCHEMA_DIR / f"{name}.schema.json"
+    if not path.exists():
+        raise KeyError(f"unknown schema '{name}'; available: {', '.join(available())}")
+    return path.read_text()
+
+
+def load(name: str) -> dict:
+    """The schema dict for an artifact kind (a fresh copy each call)."""
+    return json.loads(_load(name))

@@ -1,0 +1,391 @@
+"""Versioned artifacts: NPZ, MCAP and JSON files that say what they are and where they came from.
+
+Every artifact carries a header::
+
+    {"schema": {"name": ..., "version": ...},
+     "provenance": {"stage", "package", "package_version", "config", "seed", "inputs": [{"path", "sha256"}]},
+     "meta": {...}}           # kind-specific, checked against the schema's `meta` JSON Schema
+
+- NPZ: the header is the JSON string array ``__header__``; arrays as named in the schema.
+- MCAP: the header is the metadata record ``regrind.header`` (key ``json``); each channel's
+  messages are JSON objects ``{"t": s, "frame": i, <fields>}`` with a JSON Schema derived from the
+  schema file. NaN travels as null.
+- JSON: the header's keys sit at the top level beside ``data``.
+
+Writes go to a temporary file in the target folder and are renamed into place, so a crash never
+leaves half an artifact; an existing output is kept unless ``force``. Files are byte-for-byte
+reproducible: no wall-clock times are written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Sequence
+
+import numpy as np
+
+import schemas
+
+from .. import __version__
+from .errors import InputError, OutputExistsError, SchemaError
+from .schema import check_fields, check_meta, check_version, message_json_schema
+
+HEADER_KEY = "__header__"
+MCAP_HEADER_RECORD = "regrind.header"
+
+
+# --------------------------------------------------------------------------------------------
+# provenance
+
+
+def sha256_of(path: str | Path) -> str:
+    """sha256 of a file, or of a folder's files (sorted relative paths and contents)."""
+    path = Path(path)
+    h = hashlib.sha256()
+    if path.is_dir():
+        for p in sorted(q for q in path.rglob("*") if q.is_file()):
+            h.update(str(p.relative_to(path)).encode())
+            h.update(bytes.fromhex(sha256_of(p)))
+        return h.hexdigest()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def provenance(
+    stage: str,
+    config: Mapping[str, Any] | None = None,
+    inputs: Sequence[str | Path] = (),
+    seed: int | None = None,
+) -> dict:
+    return {
+        "stage": stage,
+        "package": "regrind",
+        "package_version": __version__,
+        "config": _jsonable(dict(config or {})),
+        "seed": seed,
+        "inputs": [{"path": str(p), "sha256": sha256_of(p)} for p in inputs],
+    }
+
+
+def make_header(kind: str, prov: dict, meta: Mapping[str, Any] | None = None) -> dict:
+    schema = schemas.load(kind)
+    return {"schema": {"name": kind, "version": schema["version"]}, "provenance": prov, "meta": _jsonable(dict(meta or {}))}
+
+
+@dataclass
+class Artifact:
+    """A loaded artifact: its header and its data.
+
+    ``data`` maps array name -> ndarray (NPZ), topic -> {field -> ndarray stacked over messages}
+    (MCAP), or holds the JSON ``data`` object.
+    """
+
+    path: Path
+    header: dict
+    data: Any = field(repr=False)
+
+    @property
+    def kind(self) -> str:
+        return self.header["schema"]["name"]
+
+    @property
+    def version(self) -> str:
+        return self.header["schema"]["version"]
+
+    @property
+    def meta(self) -> dict:
+        return self.header.get("meta", {})
+
+    @property
+    def provenance(self) -> dict:
+        return self.header.get("provenance", {})
+
+
+# --------------------------------------------------------------------------------------------
+# atomic writing
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, force: bool = False) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it into place if the block succeeds."""
+    path = Path(path)
+    if path.exists() and not force:
+        raise OutputExistsError(f"{path}: exists; pass --force to overwrite")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def check_output(path: str | Path, force: bool) -> None:
+    """Fail early (before any work) when an output exists and --force is not given."""
+    if Path(path).exists() and not force:
+        raise OutputExistsError(f"{path}: exists; pass --force to overwrite")
+
+
+# --------------------------------------------------------------------------------------------
+# NPZ
+
+
+def write_npz(path: str | Path, kind: str, arrays: Mapping[str, Any], prov: dict,
+              meta: Mapping[str, Any] | None = None, force: bool = False) -> Path:
+    """Validate ``arrays`` against schema ``kind`` and write them with a header, atomically."""
+    header = make_header(kind, prov, meta)
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    _validate_npz(str(path), schemas.load(kind), header, arrays)
+    with atomic_path(path, force) as tmp:
+        # zipfile with fixed timestamps, so the same arrays give the same bytes (np.savez stamps now)
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for name, arr in [(HEADER_KEY, np.array(json.dumps(header, sort_keys=True)))] + sorted(arrays.items()):
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                zf.writestr(info, buf.getvalue())
+    return Path(path)
+
+
+def read_npz(path: str | Path, kind: str | None = None) -> Artifact:
+    path = Path(path)
+    _exists(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as e:  # zip or npy damage
+        raise InputError(path, None, f"is not a readable NPZ file ({type(e).__name__}: {e})") from None
+    if HEADER_KEY not in arrays:
+        raise SchemaError(path, HEADER_KEY, "is missing: not a regrind artifact")
+    header = json.loads(str(arrays.pop(HEADER_KEY)))
+    schema = _schema_for(path, header, kind)
+    _validate_npz(str(path), schema, header, arrays)
+    return Artifact(path, header, arrays)
+
+
+def _validate_npz(source: str, schema: dict, header: dict, arrays: Mapping[str, np.ndarray]) -> None:
+    check_version(source, schema, header["schema"]["name"], header["schema"]["version"])
+    check_fields(source, schema.get("arrays", {}), arrays)
+    check_meta(source, schema, header.get("meta", {}))
+
+
+# --------------------------------------------------------------------------------------------
+# MCAP
+
+
+def write_mcap(path: str | Path, kind: str, channels: Mapping[str, Mapping[str, Any]], prov: dict,
+               meta: Mapping[str, Any] | None = None, force: bool = False) -> Path:
+    """Write an MCAP artifact. ``channels`` maps topic -> {field -> array stacked over messages};
+    every channel needs ``t`` (s, strictly increasing) and gets ``frame`` if absent."""
+    from mcap.writer import Writer
+
+    schema = schemas.load(kind)
+    header = make_header(kind, prov, meta)
+    stacked = {topic: {k: np.asarray(v) for k, v in fields.items()} for topic, fields in channels.items()}
+    for topic, fields in stacked.items():
+        fields.setdefault("frame", np.arange(len(fields["t"]), dtype=np.int64))
+    _validate_mcap(str(path), schema, header, stacked)
+    with atomic_path(path, force) as tmp:
+        with open(tmp, "wb") as f:
+            w = Writer(f)
+            w.start(profile="", library=f"regrind {__version__}")
+            w.add_metadata(MCAP_HEADER_RECORD, {"json": json.dumps(header, sort_keys=True)})
+            for topic in sorted(stacked):
+                spec = schema["channels"][topic]
+                sid = w.register_schema(
+                    name=f"regrind.{kind}{topic.replace('/', '.')}",
+                    encoding="jsonschema",
+                    data=json.dumps(message_json_schema(spec)).encode(),
+                )
+                cid = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+                fields = stacked[topic]
+                names = [n for n in spec["fields"] if n in fields]
+                columns = {n: _to_json_lists(fields[n]) for n in names}
+                for i, t in enumerate(fields["t"]):
+                    msg = {n: columns[n][i] for n in names}
+                    stamp = int(round(float(t) * 1e9))
+                    w.add_message(cid, log_time=max(stamp, 0), data=json.dumps(msg).encode(),
+                                  publish_time=max(stamp, 0), sequence=i)
+            w.finish()
+    return Path(path)
+
+
+def read_mcap(path: str | Path, kind: str | None = None) -> Artifact:
+    from mcap.reader import make_reader
+
+    path = Path(path)
+    _exists(path)
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            header = None
+            for rec in reader.iter_metadata():
+                if rec.name == MCAP_HEADER_RECORD:
+                    header = json.loads(rec.metadata["json"])
+            if header is None:
+                raise SchemaError(path, MCAP_HEADER_RECORD, "metadata record is missing: not a regrind artifact")
+            schema = _schema_for(path, header, kind)
+            rows: dict[str, list[dict]] = {}
+            for _, channel, message in reader.iter_messages(log_time_order=False):
+                rows.setdefault(channel.topic, []).append(json.loads(message.data))
+    except (SchemaError, InputError):
+        raise
+    except Exception as e:
+        raise InputError(path, None, f"is not a complete MCAP file (truncated or damaged: {type(e).__name__}: {e})") from None
+    data = {}
+    for topic, msgs in rows.items():
+        spec = schema.get("channels", {}).get(topic)
+        if spec is None:
+            continue  # channels added by a newer minor version are ignored
+        data[topic] = {n: _from_json_column([m.get(n) for m in msgs], s)
+                       for n, s in spec["fields"].items() if msgs and n in msgs[0]}
+    _validate_mcap(str(path), schema, header, data)
+    return Artifact(path, header, data)
+
+
+def _validate_mcap(source: str, schema: dict, header: dict, data: Mapping[str, Mapping[str, np.ndarray]]) -> None:
+    check_version(source, schema, header["schema"]["name"], header["schema"]["version"])
+    for topic, spec in schema.get("channels", {}).items():
+        if topic not in data:
+            if spec.get("required", True):
+                raise SchemaError(source, topic, "channel is missing")
+            continue
+        # stacked arrays carry a leading message axis, shared by every field of the channel
+        per_message = {n: dict(f, shape=["messages"] + list(f.get("shape", []))) for n, f in spec["fields"].items()}
+        check_fields(source, per_message, data[topic], prefix=f"{topic}.")
+    for topic in data:
+        if topic not in schema.get("channels", {}):
+            raise SchemaError(source, topic, f"is not a channel of schema {schema['name']}")
+    check_meta(source, schema, header.get("meta", {}))
+
+
+def _to_json_lists(arr: np.ndarray) -> list:
+    if arr.dtype.kind == "f":
+        obj = arr.astype(object)
+        obj[~np.isfinite(arr)] = None
+        return obj.tolist()
+    return arr.tolist()
+
+
+def _from_json_column(values: list, spec: dict) -> np.ndarray:
+    kind = spec.get("dtype", "float")
+    if kind == "float":
+        return np.array(values, dtype=object).astype(np.float64) if values else np.zeros((0,))
+    if kind == "int":
+        return np.asarray(values, dtype=np.int64)
+    if kind == "bool":
+        return np.asarray(values, dtype=bool)
+    return np.asarray(values, dtype=str)
+
+
+# --------------------------------------------------------------------------------------------
+# JSON
+
+
+def write_json(path: str | Path, kind: str, data: Any, prov: dict, meta: Mapping[str, Any] | None = None,
+               force: bool = False) -> Path:
+    header = make_header(kind, prov, meta)
+    schema = schemas.load(kind)
+    doc = dict(header, data=_jsonable(data))
+    _validate_json(str(path), schema, doc)
+    with atomic_path(path, force) as tmp:
+        tmp.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    return Path(path)
+
+
+def read_json(path: str | Path, kind: str | None = None) -> Artifact:
+    path = Path(path)
+    _exists(path)
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise InputError(path, None, f"is not valid JSON ({e})") from None
+    if not isinstance(doc, dict) or "schema" not in doc:
+        raise SchemaError(path, "schema", "is missing: not a regrind artifact")
+    schema = _schema_for(path, doc, kind)
+    _validate_json(str(path), schema, doc)
+    return Artifact(path, {k: v for k, v in doc.items() if k != "data"}, doc.get("data"))
+
+
+def _validate_json(source: str, schema: dict, doc: dict) -> None:
+    check_version(source, schema, doc["schema"]["name"], doc["schema"]["version"])
+    check_meta(source, schema, doc.get("meta", {}))
+    if "data" in schema:
+        import jsonschema
+
+        try:
+            jsonschema.validate(doc.get("data"), schema["data"])
+        except jsonschema.ValidationError as e:
+            p = ".".join(str(x) for x in e.absolute_path) or "(root)"
+            raise SchemaError(source, f"data.{p}", e.message) from None
+
+
+# --------------------------------------------------------------------------------------------
+# any artifact
+
+
+def read_artifact(path: str | Path, kind: str | None = None) -> Artifact:
+    """Read any regrind artifact by its extension, checking it against its schema
+    (and, when ``kind`` is given, that it is of that kind)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        return read_npz(path, kind)
+    if suffix == ".mcap":
+        return read_mcap(path, kind)
+    if suffix == ".json":
+        return read_json(path, kind)
+    if path.is_dir() and (path / "capture.json").exists():
+        return read_json(path / "capture.json", kind)
+    raise InputError(path, None, "unknown artifact type; expected .npz, .mcap, .json or a capture folder")
+
+
+def _exists(path: Path) -> None:
+    if not path.exists():
+        raise InputError(path, None, "does not exist")
+
+
+def _schema_for(path: Path, header: dict, kind: str | None) -> dict:
+    try:
+        name = header["schema"]["name"]
+        version = header["schema"]["version"]
+    except (KeyError, TypeError):
+        raise SchemaError(path, "schema", "header has no schema name/version") from None
+    if kind is not None and name != kind:
+        raise SchemaError(path, "schema.name", f"is '{name}', expected a '{kind}' artifact")
+    try:
+        schema = schemas.load(name)
+    except KeyError:
+        raise SchemaError(path, "schema.name", f"'{name}' is not a known artifact kind; known: {', '.join(schemas.available())}") from None
+    check_version(str(path), schema, name, version)
+    return schema
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj

@@ -1,0 +1,125 @@
+"""Checking data against a schema file (see `schemas/__init__.py` for the format)."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import jsonschema
+import numpy as np
+
+from .errors import SchemaError
+
+_DTYPE_KINDS = {"float": "fc", "int": "iu", "bool": "b", "str": "USO"}
+
+
+def major(version: str) -> int:
+    return int(str(version).split(".")[0])
+
+
+def check_version(source: str, schema: dict, found_name: str, found_version: str) -> None:
+    if found_name != schema["name"]:
+        raise SchemaError(source, "schema.name", f"is '{found_name}', expected a '{schema['name']}' artifact")
+    if major(found_version) != major(schema["version"]):
+        raise SchemaError(
+            source,
+            "schema.version",
+            f"{found_version} has unknown major version (this regrind reads {schema['name']} "
+            f"{major(schema['version'])}.x)",
+        )
+
+
+def check_fields(
+    source: str,
+    specs: Mapping[str, dict],
+    data: Mapping[str, np.ndarray],
+    prefix: str = "",
+    dims: dict[str, int] | None = None,
+) -> dict[str, int]:
+    """Check arrays against field specs; returns the bound dimension symbols.
+
+    Raises SchemaError naming the first offending field.
+    """
+    dims = {} if dims is None else dims
+    for name, spec in specs.items():
+        label = f"{prefix}{name}"
+        if name not in data:
+            if spec.get("required", True):
+                raise SchemaError(source, label, "is missing")
+            continue
+        arr = np.asarray(data[name])
+        want = spec.get("shape", [])
+        if arr.ndim != len(want):
+            raise SchemaError(source, label, f"has shape {arr.shape}, expected {_fmt_shape(want)}")
+        for axis, (have, w) in enumerate(zip(arr.shape, want)):
+            if isinstance(w, int):
+                if have != w:
+                    raise SchemaError(source, label, f"has shape {arr.shape}, expected {_fmt_shape(want)}")
+            else:
+                bound = dims.setdefault(w, have)
+                if bound != have:
+                    raise SchemaError(
+                        source, label, f"has {have} along axis {axis} ('{w}'), other fields have {bound}"
+                    )
+        kind = spec.get("dtype")
+        if kind and arr.size and arr.dtype.kind not in _DTYPE_KINDS[kind]:
+            raise SchemaError(source, label, f"has dtype {arr.dtype}, expected {kind}")
+        if kind == "float" and arr.size:
+            if not spec.get("nullable", False) and not np.all(np.isfinite(arr)):
+                bad = np.argwhere(~np.isfinite(arr))[0].tolist()
+                raise SchemaError(source, label, f"has a NaN/inf value at index {bad}")
+            lo_hi = spec.get("range")
+            if lo_hi is not None:
+                finite = arr[np.isfinite(arr)]
+                if finite.size and (finite.min() < lo_hi[0] or finite.max() > lo_hi[1]):
+                    unit = spec.get("unit", "")
+                    raise SchemaError(
+                        source,
+                        label,
+                        f"values span [{finite.min():.4g}, {finite.max():.4g}] {unit}, outside the plausible "
+                        f"range [{lo_hi[0]}, {lo_hi[1]}] {unit} (wrong units, e.g. millimetres labelled as metres?)",
+                    )
+        if spec.get("monotonic") and arr.size > 1:
+            d = np.diff(arr.astype(np.float64))
+            if not np.all(d > 0):
+                i = int(np.argmax(~(d > 0)))
+                raise SchemaError(
+                    source, label, f"is not strictly increasing (index {i}: {arr[i]!r} -> {arr[i + 1]!r})"
+                )
+    return dims
+
+
+def check_meta(source: str, schema: dict, meta: Any) -> None:
+    meta_schema = schema.get("meta")
+    if meta_schema is None:
+        return
+    try:
+        jsonschema.validate(meta, meta_schema)
+    except jsonschema.ValidationError as e:
+        path = ".".join(str(p) for p in e.absolute_path) or "(root)"
+        raise SchemaError(source, f"meta.{path}", e.message) from None
+
+
+def message_json_schema(channel_spec: dict) -> dict:
+    """JSON Schema of one MCAP message, derived from the channel's field specs."""
+
+    def leaf(spec: dict) -> dict:
+        kind = spec.get("dtype", "float")
+        scalar: dict = {"float": {"type": ["number", "null"] if spec.get("nullable") else "number"},
+                        "int": {"type": "integer"}, "bool": {"type": "boolean"}, "str": {"type": "string"}}[kind]
+        node = dict(scalar)
+        for dim in reversed(spec.get("shape", [])):
+            node = {"type": "array", "items": node} | ({"minItems": dim, "maxItems": dim} if isinstance(dim, int) else {})
+        if "unit" in spec:
+            node["description"] = f"[{spec['unit']}] " + spec.get("description", "")
+        return node
+
+    fields = channel_spec["fields"]
+    return {
+        "type": "object",
+        "properties": {k: leaf(v) for k, v in fields.items()},
+        "required": [k for k, v in fields.items() if v.get("required", True)],
+    }
+
+
+def _fmt_shape(shape: list) -> str:
+    return "(" + ", ".join(str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
