@@ -36,3 +36,21 @@ def bone_lengths(kp: np.ndarray) -> np.ndarray:
     parents = np.array([b[0] for b in BONES])
     children = np.array([b[1] for b in BONES])
     return np.linalg.norm(kp[..., children, :] - kp[..., parents, :], axis=-1)
+
+
+def wrist_frame(kp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The human wrist frame from OpenPose keypoints (..., 21, 3) -> (R (..., 3, 3), p (..., 3)).
+
+    Origin at the wrist keypoint; x towards the middle-finger MCP; z the palmar normal (out of
+    the palm, for a right hand: cross(index MCP - wrist, little MCP - wrist)); y = z x x. The hand
+    config's `wrist_to_palm` transform is expressed in this frame.
+    """
+    kp = np.asarray(kp, dtype=np.float64)
+    p = kp[..., 0, :]
+    x = kp[..., 9, :] - p
+    x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+    z = np.cross(kp[..., 5, :] - p, kp[..., 17, :] - p)
+    z = z - np.sum(z * x, -1, keepdims=True) * x
+    z = z / np.linalg.norm(z, axis=-1, keepdims=True)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=-1), p
