@@ -117,7 +117,7 @@ def test_make_rig_sees_workspace():
         assert np.all(c.in_image(c.project(corners)))
     # serialisation round trip
     again = cameras_from_calibration(calibration_from_cameras(cams))
-    for a, b in zip(cams, again):
+    for a, b in zip(cams, again, strict=True):
         np.testing.assert_allclose(a.P, b.P)
         np.testing.assert_allclose(a.dist, b.dist)
 
