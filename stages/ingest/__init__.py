@@ -1,0 +1,1 @@
+"""regrind-ingest: ARCTIC sequences, REGRIND-style HDF5 and raw capture folders -> demo artifacts."""
