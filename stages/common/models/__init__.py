@@ -1,0 +1,1 @@
+"""Robot hands, task objects and the task-hand scenes built from them."""

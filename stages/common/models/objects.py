@@ -1,0 +1,685 @@
+"""Task objects (scissors, screwdriver): generated from real dimensions, loaded from their asset.
+
+Each object lives in ``assets/objects/<task>/``: ``object.yaml`` (dimensions, frame, parts, joint,
+masses and inertias, primitive collision geoms, the 50 keypoints) plus visual meshes (binary STL).
+Everything there is written by :func:`rebuild` from the dimensions in this module
+(``python -m stages.common.models.objects --rebuild``); :func:`load_object` reads only the asset.
+
+Frames (1x scale; an object at scale s is uniformly scaled by s about its body origin):
+
+- scissors: origin at the pivot, the scissors in the body x-y plane, hinge axis +z. Blades along
+  +x (tips at x = +0.085 m), handles along -x (finger rings centred at x = -0.078 m, ring outer
+  edge at x = -0.12 m). Root body ``scissors_bottom`` (ring at y = +0.022 m, z <= 0), child
+  ``scissors_top`` (ring at y = -0.022 m, z >= 0) turned by theta about +z; theta = 0 closed,
+  opening theta > 0. Blade axes: each half's +x.
+- screwdriver: one body; origin at the handle/shaft junction, long axis +y; handle y in
+  [-0.10, 0] (radius 0.016 m), shaft y in [0, 0.12] with the tip at +y.
+
+Collision geometry is capsules only (MJX collides capsules with capsules, boxes, spheres and
+planes; no cylinders). Masses come from the visual solids' volumes and material densities.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+import yaml
+
+from stages.common.errors import InputError
+from stages.common.geometry import mat_to_quat, quat_mul, quat_rotate, quat_to_mat
+
+ASSET_DIR = Path(__file__).resolve().parents[3] / "assets" / "objects"
+TASKS = ("scissors", "screwdriver")
+N_KEYPOINTS = 50
+DENSITY = {"steel": 7850.0, "plastic": 1150.0}  # [kg/m^3]
+
+
+# --------------------------------------------------------------------------------------------
+# Loaded model
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Capsule:
+    """A collision capsule in its part's frame: segment p0-p1 [m], radius [m]."""
+
+    name: str
+    p0: np.ndarray
+    p1: np.ndarray
+    radius: float
+
+
+@dataclass(frozen=True)
+class Part:
+    name: str
+    parent: str | None
+    mass: float  # [kg]
+    com: np.ndarray  # (3,) [m] in the part frame
+    inertia_diag: np.ndarray  # (3,) [kg m^2] principal moments about the COM
+    inertia_quat: np.ndarray  # (4,) wxyz, principal axes in the part frame
+    meshes: tuple[tuple[str, str], ...]  # (file, material)
+    capsules: tuple[Capsule, ...]
+
+
+@dataclass(frozen=True)
+class Hinge:
+    """The scissors' revolute joint: child part turns by theta about ``axis`` at ``pos``
+    (both in the parent frame)."""
+
+    name: str
+    parent: str
+    child: str
+    axis: np.ndarray
+    pos: np.ndarray
+    range: tuple[float, float]  # [rad]
+    damping: float  # [N m s/rad]
+    frictionloss: float  # [N m]
+    armature: float  # [kg m^2]
+
+
+@dataclass(frozen=True)
+class ObjectModel:
+    """An object at one scale. Positions in [m]; quaternions wxyz.
+
+    ``parts`` lists body names, root first; ``keypoints_local[i]`` is keypoint i in the frame of
+    part ``parts[keypoint_part[i]]``.
+    """
+
+    task: str
+    scale: float
+    parts: tuple[str, ...]
+    part_info: tuple[Part, ...]
+    keypoints_local: np.ndarray  # (50, 3)
+    keypoint_part: np.ndarray  # (50,) int
+    hinge: Hinge | None
+    asset_dir: Path
+    length: float  # [m] overall length at this scale
+    rest_height: float  # [m] body-origin height when lying on the table (body z up)
+
+    # ---- kinematics (numpy, vectorised over leading axes) ----
+    def part_poses(self, pos, quat, joint=None) -> tuple[np.ndarray, np.ndarray]:
+        """World poses of every part: (pos (..., P, 3), quat (..., P, 4) wxyz) from the root
+        pose (pos (..., 3), quat (..., 4)) and the hinge angle (...) [rad] (ignored without one)."""
+        pos = np.asarray(pos, dtype=np.float64)
+        quat = np.asarray(quat, dtype=np.float64)
+        poses_p, poses_q = [pos], [quat]
+        if self.hinge is not None:
+            theta = np.zeros(pos.shape[:-1]) if joint is None else np.asarray(joint, dtype=np.float64)
+            theta = np.broadcast_to(theta, pos.shape[:-1])
+            h = self.hinge
+            axis = h.axis / np.linalg.norm(h.axis)
+            q_rel = np.concatenate([np.cos(theta / 2)[..., None], np.sin(theta / 2)[..., None] * axis], -1)
+            poses_p.append(pos + quat_rotate(quat, np.broadcast_to(h.pos, pos.shape)))
+            poses_q.append(quat_mul(quat, q_rel))
+        return np.stack(poses_p, -2), np.stack(poses_q, -2)
+
+    def keypoints_world(self, pos, quat, joint=None) -> np.ndarray:
+        """World positions (..., 50, 3) of the keypoints."""
+        pp, pq = self.part_poses(pos, quat, joint)
+        R = quat_to_mat(pq)[..., self.keypoint_part, :, :]  # (..., 50, 3, 3)
+        return np.einsum("...kij,kj->...ki", R, self.keypoints_local) + pp[..., self.keypoint_part, :]
+
+    def blade_axes_world(self, pos, quat, joint=None) -> np.ndarray:
+        """Scissors only: each half's body +x in world, (..., 2, 3) as [bottom, top]."""
+        if self.task != "scissors":
+            raise ValueError("blade_axes_world is defined for the scissors only")
+        _, pq = self.part_poses(pos, quat, joint)
+        return quat_to_mat(pq)[..., :, 0]
+
+    def long_axis_world(self, quat) -> np.ndarray:
+        """Screwdriver: body +y (towards the tip) in world, (..., 3)."""
+        return quat_to_mat(np.asarray(quat, dtype=np.float64))[..., :, 1]
+
+    # ---- geometry ----
+    def visual_meshes(self) -> dict[str, list[trimesh.Trimesh]]:
+        """Visual meshes per part, in the part frame at this scale."""
+        out = {}
+        for p in self.part_info:
+            out[p.name] = [_load_mesh(self.asset_dir / f, self.scale) for f, _ in p.meshes]
+        return out
+
+    def mesh_file(self, rel: str) -> Path:
+        return self.asset_dir / rel
+
+    def default_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lying on the table (body z up, origin at the table centre), (pos, quat)."""
+        return np.array([0.0, 0.0, self.rest_height]), np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _load_mesh(path: Path, scale: float) -> trimesh.Trimesh:
+    m = trimesh.load(path, force="mesh")  # process: merge the STL triangle soup
+    m.apply_scale(scale)
+    return m
+
+
+# --------------------------------------------------------------------------------------------
+# Loading and validation
+# --------------------------------------------------------------------------------------------
+
+def _need(d, key, src, where, kind=None):
+    if not isinstance(d, dict) or key not in d:
+        raise InputError(src, f"{where}{key}", "missing")
+    v = d[key]
+    if kind is not None and not isinstance(v, kind):
+        raise InputError(src, f"{where}{key}", f"expected {kind.__name__ if isinstance(kind, type) else kind}, got {type(v).__name__}")
+    return v
+
+
+def _vec(d, key, src, where, n):
+    v = _need(d, key, src, where)
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(src, f"{where}{key}", f"expected {n} numbers, got {v!r}") from None
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise InputError(src, f"{where}{key}", f"expected {n} finite numbers, got {v!r}")
+    return a
+
+
+def _num(d, key, src, where, lo=None):
+    v = _need(d, key, src, where)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+        raise InputError(src, f"{where}{key}", f"expected a number, got {v!r}")
+    if lo is not None and v <= lo:
+        raise InputError(src, f"{where}{key}", f"expected a number > {lo}, got {v!r}")
+    return float(v)
+
+
+def object_yaml_path(task_or_path: str | Path) -> Path:
+    p = Path(task_or_path)
+    if p.suffix in (".yaml", ".yml"):
+        return p
+    if str(task_or_path) in TASKS:
+        return ASSET_DIR / str(task_or_path) / "object.yaml"
+    raise InputError(None, "task", f"unknown task {task_or_path!r}; expected one of {', '.join(TASKS)} or a path to object.yaml")
+
+
+def load_object(task: str | Path, scale: float = 1.0) -> ObjectModel:
+    """Load ``assets/objects/<task>/object.yaml`` (or an explicit object.yaml path) at ``scale``.
+
+    Raises InputError (one line naming the file and field) on a malformed file."""
+    src = object_yaml_path(task)
+    if not src.is_file():
+        raise InputError(src, None, "object file not found")
+    if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
+        raise InputError(src, "scale", f"expected a positive number, got {scale!r}")
+    try:
+        doc = yaml.safe_load(src.read_text())
+    except yaml.YAMLError as e:
+        raise InputError(src, None, f"not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(doc, dict):
+        raise InputError(src, None, "expected a mapping at the top level")
+    name = _need(doc, "name", src, "", str)
+    s = float(scale)
+    parts_doc = _need(doc, "parts", src, "", list)
+    if not parts_doc:
+        raise InputError(src, "parts", "expected at least one part")
+    parts: list[Part] = []
+    names: list[str] = []
+    for i, pd in enumerate(parts_doc):
+        w = f"parts[{i}]."
+        pname = _need(pd, "name", src, w, str)
+        parent = pd.get("parent") if isinstance(pd, dict) else None
+        if i == 0 and parent is not None:
+            raise InputError(src, w + "parent", "the first part is the root and has no parent")
+        if i > 0 and parent not in names:
+            raise InputError(src, w + "parent", f"expected one of the earlier parts {names}, got {parent!r}")
+        inertia = _need(pd, "inertia", src, w, dict)
+        diag = _vec(inertia, "diag", src, w + "inertia.", 3)
+        if np.any(diag <= 0):
+            raise InputError(src, w + "inertia.diag", f"expected positive moments, got {diag.tolist()}")
+        iq = _vec(inertia, "quat", src, w + "inertia.", 4)
+        meshes = []
+        for j, md in enumerate(_need(pd, "meshes", src, w, list)):
+            f = _need(md, "file", src, f"{w}meshes[{j}].", str)
+            mat = _need(md, "material", src, f"{w}meshes[{j}].", str)
+            if mat not in DENSITY:
+                raise InputError(src, f"{w}meshes[{j}].material", f"expected one of {sorted(DENSITY)}, got {mat!r}")
+            if not (src.parent / f).is_file():
+                raise InputError(src, f"{w}meshes[{j}].file", f"mesh file {src.parent / f} not found")
+            meshes.append((f, mat))
+        caps = []
+        for j, cd in enumerate(_need(pd, "collision", src, w, list)):
+            cw = f"{w}collision[{j}]."
+            if _need(cd, "type", src, cw, str) != "capsule":
+                raise InputError(src, cw + "type", f"expected 'capsule', got {cd['type']!r}")
+            fromto = _vec(cd, "fromto", src, cw, 6)
+            caps.append(Capsule(_need(cd, "name", src, cw, str), fromto[:3] * s, fromto[3:] * s,
+                                _num(cd, "radius", src, cw, lo=0.0) * s))
+        if not caps:
+            raise InputError(src, w + "collision", "expected at least one collision capsule")
+        parts.append(Part(pname, parent, _num(pd, "mass", src, w, lo=0.0) * s**3, _vec(pd, "com", src, w, 3) * s,
+                          diag * s**5, iq / np.linalg.norm(iq), tuple(meshes), tuple(caps)))
+        names.append(pname)
+    hinge = None
+    if doc.get("joint") is not None:
+        jd = doc["joint"]
+        w = "joint."
+        if _need(jd, "type", src, w, str) != "hinge":
+            raise InputError(src, w + "type", f"expected 'hinge', got {jd['type']!r}")
+        child = _need(jd, "child", src, w, str)
+        if child not in names[1:]:
+            raise InputError(src, w + "child", f"expected one of {names[1:]}, got {child!r}")
+        rng = _vec(jd, "range", src, w, 2)
+        if rng[0] >= rng[1]:
+            raise InputError(src, w + "range", f"expected lower < upper, got {rng.tolist()}")
+        # joint torques scale like force x length (mass x length^2 / time^2): s^4
+        hinge = Hinge(_need(jd, "name", src, w, str), parts[names.index(child)].parent, child,
+                      _vec(jd, "axis", src, w, 3), _vec(jd, "pos", src, w, 3) * s, (float(rng[0]), float(rng[1])),
+                      _num(jd, "damping", src, w) * s**4, _num(jd, "frictionloss", src, w) * s**4,
+                      _num(jd, "armature", src, w) * s**5)
+    elif len(parts) > 1:
+        raise InputError(src, "joint", "an object with several parts needs a joint")
+    kd = _need(doc, "keypoints", src, "", list)
+    if len(kd) != N_KEYPOINTS:
+        raise InputError(src, "keypoints", f"expected {N_KEYPOINTS} keypoints, got {len(kd)}")
+    kp, kpart = np.zeros((N_KEYPOINTS, 3)), np.zeros(N_KEYPOINTS, dtype=np.int64)
+    for i, k in enumerate(kd):
+        w = f"keypoints[{i}]."
+        part = _need(k, "part", src, w, str)
+        if part not in names:
+            raise InputError(src, w + "part", f"expected one of {names}, got {part!r}")
+        kpart[i] = names.index(part)
+        kp[i] = _vec(k, "pos", src, w, 3) * s
+    length = _num(doc, "length", src, "", lo=0.0) * s
+    rest = _num(doc, "rest_height", src, "", lo=0.0) * s
+    if name != src.parent.name and src.parent.parent == ASSET_DIR:
+        raise InputError(src, "name", f"expected {src.parent.name!r} (the folder name), got {name!r}")
+    return ObjectModel(name, s, tuple(names), tuple(parts), kp, kpart, hinge, src.parent, length, rest)
+
+
+# --------------------------------------------------------------------------------------------
+# MJCF (MuJoCo spec) of an object
+# --------------------------------------------------------------------------------------------
+
+FREE_JOINT = "object_free"
+HINGE_JOINT = "object_hinge"
+
+
+def _capsule_frame(c: Capsule) -> tuple[np.ndarray, np.ndarray, float]:
+    """Centre, wxyz quat (capsule z along the segment) and half-length of a capsule."""
+    d = c.p1 - c.p0
+    L = float(np.linalg.norm(d))
+    z = d / L
+    # rotation taking +z to z (shortest arc)
+    w = 1.0 + z[2]
+    q = np.array([w, -z[1], z[0], 0.0]) if w > 1e-9 else np.array([0.0, 1.0, 0.0, 0.0])
+    return 0.5 * (c.p0 + c.p1), q / np.linalg.norm(q), 0.5 * L
+
+
+def add_object(spec, obj: ObjectModel, visual: bool = True, keypoint_sites: bool = True,
+               friction: tuple[float, float, float] = (0.8, 0.02, 0.001)):
+    """Add ``obj`` to ``spec``'s worldbody: root body with free joint ``object_free``, child
+    parts (hinge ``object_hinge``), capsule collision geoms ``<part>_<capsule>``, visual mesh
+    geoms (group 2, no contact) and keypoint sites ``object_kp_00..49``. Returns the root body."""
+    import mujoco
+
+    pos, quat = obj.default_pose()
+    bodies = {}
+    for p in obj.part_info:
+        parent = spec.worldbody if p.parent is None else bodies[p.parent]
+        b = parent.add_body(name=p.name)
+        if p.parent is None:
+            b.pos, b.quat = pos, quat
+            b.add_freejoint(name=FREE_JOINT)
+        else:
+            h = obj.hinge
+            b.pos = h.pos
+            b.add_joint(name=HINGE_JOINT, type=mujoco.mjtJoint.mjJNT_HINGE, axis=h.axis, range=list(h.range),
+                        limited=mujoco.mjtLimited.mjLIMITED_TRUE, damping=h.damping, frictionloss=h.frictionloss,
+                        armature=h.armature)
+        b.explicitinertial = True
+        b.mass, b.ipos, b.iquat, b.inertia = p.mass, p.com, p.inertia_quat, p.inertia_diag
+        for c in p.capsules:
+            cpos, cq, half = _capsule_frame(c)
+            b.add_geom(name=f"{p.name}_{c.name}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[c.radius, half, 0],
+                       pos=cpos, quat=cq, friction=list(friction), rgba=[0.8, 0.3, 0.2, 0.4], group=3,
+                       contype=1, conaffinity=1, condim=3, density=0)
+        if visual:
+            for k, (f, mat) in enumerate(p.meshes):
+                mname = f"{obj.task}_{Path(f).stem}"
+                if spec.mesh(mname) is None:
+                    spec.add_mesh(name=mname, file=str(obj.mesh_file(f)), scale=[obj.scale] * 3)
+                rgba = [0.75, 0.75, 0.78, 1.0] if mat == "steel" else ([0.9, 0.35, 0.1, 1.0] if obj.task == "screwdriver" else [0.1, 0.3, 0.8, 1.0])
+                b.add_geom(name=f"{p.name}_visual{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mname,
+                           contype=0, conaffinity=0, group=2, density=0, rgba=rgba)
+        bodies[p.name] = b
+    if keypoint_sites:
+        for i in range(N_KEYPOINTS):
+            bodies[obj.parts[obj.keypoint_part[i]]].add_site(
+                name=keypoint_site(i), pos=obj.keypoints_local[i], size=[0.002 * obj.scale, 0, 0], group=4,
+                rgba=[1, 1, 0, 1])
+    return bodies[obj.parts[0]]
+
+
+def keypoint_site(i: int) -> str:
+    return f"object_kp_{i:02d}"
+
+
+# --------------------------------------------------------------------------------------------
+# Generator: meshes, masses, collision capsules, keypoints -> assets/objects/<task>/
+# --------------------------------------------------------------------------------------------
+
+def _sweep(curve: np.ndarray, profile: np.ndarray, closed: bool) -> trimesh.Trimesh:
+    """Sweep a closed 2D profile (M, 2) in (in-plane normal, z) coordinates along a planar curve
+    (N, 2) in the x-y plane. Open curves get flat end caps."""
+    n = len(curve)
+    if closed:
+        tang = np.roll(curve, -1, 0) - np.roll(curve, 1, 0)
+    else:
+        tang = np.gradient(curve, axis=0)
+    tang /= np.linalg.norm(tang, axis=1, keepdims=True)
+    nrm = np.stack([tang[:, 1], -tang[:, 0]], 1)  # right-hand normal in plane
+    m = len(profile)
+    V = np.zeros((n, m, 3))
+    V[..., :2] = curve[:, None, :] + profile[None, :, 0, None] * nrm[:, None, :]
+    V[..., 2] = profile[None, :, 1]
+    verts = V.reshape(-1, 3)
+    faces = []
+    segs = n if closed else n - 1
+    for i in range(segs):
+        i2 = (i + 1) % n
+        for j in range(m):
+            j2 = (j + 1) % m
+            a, b, c, d = i * m + j, i * m + j2, i2 * m + j2, i2 * m + j
+            faces += [[a, b, c], [a, c, d]]
+    if not closed:
+        c0 = len(verts)
+        verts = np.vstack([verts, V[0].mean(0), V[-1].mean(0)])
+        for j in range(m):
+            j2 = (j + 1) % m
+            faces.append([c0, (n - 1) * 0 + j2, j])
+            faces.append([c0 + 1, (n - 1) * m + j, (n - 1) * m + j2])
+    return _orient(trimesh.Trimesh(verts, np.array(faces), process=False))
+
+
+def _orient(m: trimesh.Trimesh) -> trimesh.Trimesh:
+    trimesh.repair.fix_winding(m)
+    if m.volume < 0:
+        m.invert()
+    return m
+
+
+def _extrude(poly: np.ndarray, z0: float, z1: float) -> trimesh.Trimesh:
+    """Convex polygon (N, 2), counter-clockwise, extruded over z in [z0, z1]."""
+    n = len(poly)
+    verts = np.vstack([np.c_[poly, np.full(n, z0)], np.c_[poly, np.full(n, z1)]])
+    faces = []
+    for i in range(1, n - 1):
+        faces.append([0, i + 1, i])  # bottom (facing -z)
+        faces.append([n, n + i, n + i + 1])  # top
+    for i in range(n):
+        i2 = (i + 1) % n
+        faces += [[i, i2, n + i2], [i, n + i2, n + i]]
+    return _orient(trimesh.Trimesh(verts, np.array(faces), process=False))
+
+
+def _lathe(ys: np.ndarray, rs: np.ndarray, sectors: int, flutes: int = 0, depth: float = 0.0) -> trimesh.Trimesh:
+    """Solid of revolution about the y axis: radius rs[i] at ys[i] (rs[0] = rs[-1] = 0 close the
+    ends), optional longitudinal flutes (radius x (1 - depth * bump(phi)))."""
+    phi = np.arange(sectors) * 2 * np.pi / sectors
+    mod = 1.0 - depth * np.clip(np.cos(flutes * phi), 0, None) ** 2 if flutes else np.ones(sectors)
+    rings = [i for i in range(len(ys)) if rs[i] > 0]
+    verts = [[0.0, ys[0], 0.0]]
+    for i in rings:
+        r = rs[i] * mod
+        verts += np.stack([r * np.cos(phi), np.full(sectors, ys[i]), r * np.sin(phi)], 1).tolist()
+    verts.append([0.0, ys[-1], 0.0])
+    verts = np.array(verts)
+    faces = []
+    first, last = 1, 1 + (len(rings) - 1) * sectors
+    for j in range(sectors):
+        j2 = (j + 1) % sectors
+        faces.append([0, first + j, first + j2])
+        faces.append([len(verts) - 1, last + j2, last + j])
+    for k in range(len(rings) - 1):
+        a0, b0 = 1 + k * sectors, 1 + (k + 1) * sectors
+        for j in range(sectors):
+            j2 = (j + 1) % sectors
+            faces += [[a0 + j, b0 + j, b0 + j2], [a0 + j, b0 + j2, a0 + j2]]
+    return _orient(trimesh.Trimesh(verts, np.array(faces), process=False))
+
+
+def _rounded_rect(half_w: float, half_h: float, r: float, per_corner: int = 3) -> np.ndarray:
+    pts = []
+    for cx, cy, a0 in ((half_w - r, half_h - r, 0.0), (-half_w + r, half_h - r, np.pi / 2),
+                       (-half_w + r, -half_h + r, np.pi), (half_w - r, -half_h + r, 1.5 * np.pi)):
+        for k in range(per_corner + 1):
+            a = a0 + k * (np.pi / 2) / per_corner
+            pts.append([cx + r * np.cos(a), cy + r * np.sin(a)])
+    return np.array(pts)
+
+
+def _mass_props(meshes: list[tuple[trimesh.Trimesh, str]]):
+    """Mass [kg], COM (3,), principal moments (3,), principal-axes quat wxyz of a union of solids."""
+    M, mc = 0.0, np.zeros(3)
+    for m, mat in meshes:
+        M += DENSITY[mat] * m.volume
+        mc += DENSITY[mat] * m.volume * m.center_mass
+    com = mc / M
+    I = np.zeros((3, 3))
+    for m, mat in meshes:
+        mm = DENSITY[mat] * m.volume
+        d = m.center_mass - com
+        I += m.moment_inertia * DENSITY[mat] + mm * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
+    ev, vec = np.linalg.eigh(I)
+    if np.linalg.det(vec) < 0:
+        vec[:, 2] *= -1
+    return M, com, ev, mat_to_quat(vec)
+
+
+def _surface_samples(meshes: list[trimesh.Trimesh], n: int, rng: np.random.Generator) -> np.ndarray:
+    tris = np.concatenate([m.triangles for m in meshes])
+    area = np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1) / 2
+    idx = rng.choice(len(tris), size=n, p=area / area.sum())
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = tris[idx]
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+
+
+def _farthest_points(pts: np.ndarray, k: int) -> np.ndarray:
+    """k points spread evenly over pts (greedy farthest-point sampling from the first point)."""
+    chosen = [0]
+    d = np.linalg.norm(pts - pts[0], axis=1)
+    for _ in range(k - 1):
+        i = int(np.argmax(d))
+        chosen.append(i)
+        d = np.minimum(d, np.linalg.norm(pts - pts[i], axis=1))
+    return pts[chosen]
+
+
+def _ellipse(c, a, b, n):
+    t = np.arange(n) * 2 * np.pi / n
+    return np.stack([c[0] + a * np.cos(t), c[1] + b * np.sin(t)], 1)
+
+
+# Scissors dimensions [m] at 1x: an 8-inch (205 mm) pair with large plastic rings.
+SCISSORS = dict(
+    tip_x=0.085, ring_center=(-0.078, 0.022), ring_outer=(0.042, 0.0165), ring_band=0.006, handle_thick=0.008,
+    blade_thick=0.0025, pivot_radius=0.0045,
+    blade=[(-0.014, -0.010), (0.020, -0.011), (0.070, -0.004), (0.085, 0.0), (0.060, 0.004), (0.020, 0.007), (-0.014, 0.010)],
+    shank=[(-0.006, 0.002), (-0.020, 0.008), (-0.034, 0.016), (-0.040, 0.021)],
+)
+
+
+def _scissors_half_bottom():
+    """Meshes (name, mesh, material), capsules and handle meshes of the bottom half (ring at +y,
+    z <= 0). The top half is this rotated by pi about x (y -> -y, z -> -z)."""
+    S = SCISSORS
+    h, bt = S["handle_thick"], S["blade_thick"]
+    blade = _extrude(np.array(S["blade"]), -bt, 0.0)
+    ring_c = np.array(S["ring_center"])
+    a_c, b_c = S["ring_outer"][0] - S["ring_band"] / 2, S["ring_outer"][1] - S["ring_band"] / 2
+    prof = _rounded_rect(S["ring_band"] / 2, h / 2, 0.0025, per_corner=2)
+    prof[:, 1] -= h / 2
+    ring = _sweep(_ellipse(ring_c, a_c, b_c, 40), prof, closed=True)
+    sh = np.array(S["shank"])
+    sh_dense = np.stack([np.interp(np.linspace(0, len(sh) - 1, 12), np.arange(len(sh)), sh[:, k]) for k in range(2)], 1)
+    prof_s = _rounded_rect(0.004, h / 2, 0.0025, per_corner=2)
+    prof_s[:, 1] -= h / 2
+    shank = _sweep(sh_dense, prof_s, closed=False)
+    pivot = _lathe(np.array([-0.0035, -0.0035, 0.0035, 0.0035]), np.array([0, S["pivot_radius"], S["pivot_radius"], 0]), 24)
+    pivot.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))  # y axis -> z axis
+    meshes = [("blade", blade, "steel"), ("ring", ring, "plastic"), ("shank", shank, "plastic")]
+    zc = -h / 2
+    r_ring = h / 2
+    caps = [("blade0", (-0.010, 0.0, -bt / 2), (0.040, -0.002, -bt / 2), 0.004),
+            ("blade1", (0.040, -0.002, -bt / 2), (0.080, -0.0005, -bt / 2), 0.002),
+            ("shank", (sh[0, 0], sh[0, 1], zc), (sh[-1, 0], sh[-1, 1], zc), h / 2)]
+    pts = _ellipse(ring_c, a_c, b_c, 8)
+    for k in range(8):
+        p0, p1 = pts[k], pts[(k + 1) % 8]
+        caps.append((f"ring{k}", (p0[0], p0[1], zc), (p1[0], p1[1], zc), r_ring))
+    return meshes, pivot, caps, [ring, shank]
+
+
+def _build_scissors():
+    meshes_b, pivot, caps_b, handle_b = _scissors_half_bottom()
+    Rx = trimesh.transformations.rotation_matrix(np.pi, [1, 0, 0])
+    out_parts = []
+    rng = np.random.default_rng(0)
+    files = {}
+    for part, flip in (("scissors_bottom", False), ("scissors_top", True)):
+        tag = part.split("_")[1]
+        ms = []
+        for nm, m, mat in meshes_b:
+            m2 = m.copy()
+            if flip:
+                m2.apply_transform(Rx)
+            ms.append((f"{tag}_{nm}.stl", m2, mat))
+        if not flip:
+            ms.append(("pivot.stl", pivot, "steel"))
+        handle = [m.copy() for m in handle_b]
+        if flip:
+            for m in handle:
+                m.apply_transform(Rx)
+        caps = []
+        for nm, p0, p1, r in caps_b:
+            p0, p1 = np.array(p0), np.array(p1)
+            if flip:
+                p0, p1 = p0 * [1, -1, -1], p1 * [1, -1, -1]
+            caps.append({"name": nm, "type": "capsule", "fromto": _r(np.r_[p0, p1]), "radius": r})
+        M, com, diag, iq = _mass_props([(m, mat) for _, m, mat in ms])
+        kp = _farthest_points(_surface_samples(handle, 4000, rng), N_KEYPOINTS // 2)
+        for f, m, _ in ms:
+            files[f] = m
+        out_parts.append(dict(part=part, meshes=ms, caps=caps, mass=M, com=com, diag=diag, iq=iq, kp=kp))
+    S = SCISSORS
+    doc_parts = []
+    kps = []
+    for i, p in enumerate(out_parts):
+        doc_parts.append({
+            "name": p["part"], "parent": None if i == 0 else "scissors_bottom",
+            "mass": _r(p["mass"], -6), "com": _r(p["com"]), "inertia": {"diag": _r(p["diag"], -6), "quat": _r(p["iq"])},
+            "meshes": [{"file": f, "material": mat} for f, _, mat in p["meshes"]],
+            "collision": p["caps"],
+        })
+        kps += [{"part": p["part"], "pos": _r(k)} for k in p["kp"]]
+    doc = {
+        "name": "scissors",
+        "description": "8-inch (205 mm) scissors with large plastic finger rings; two rigid halves on one hinge",
+        "length": _r(S["tip_x"] + S["ring_outer"][0] - S["ring_center"][0]),
+        "rest_height": _r(max(-min(c["fromto"][2], c["fromto"][5]) + c["radius"] for p in out_parts for c in p["caps"])),
+        "frame": ("origin at the pivot; scissors in the body x-y plane; hinge axis +z; blades along +x (tips at "
+                  "x=+0.085), handles along -x (ring centres x=-0.078, outer edge x=-0.12); bottom half ring at "
+                  "y=+0.022 (z<=0), top half ring at y=-0.022 (z>=0); theta=0 closed, opening theta>0; blade "
+                  "axes = each half's +x; lying on the table: body z up, origin at z=rest_height"),
+        "dimensions": {"tip_x": S["tip_x"], "ring_center": list(S["ring_center"]), "ring_outer_semi_axes": list(S["ring_outer"]),
+                       "ring_band_width": S["ring_band"], "handle_thickness": S["handle_thick"], "blade_thickness": S["blade_thick"]},
+        "materials": {"steel": DENSITY["steel"], "plastic": DENSITY["plastic"]},
+        "parts": doc_parts,
+        "joint": {"name": HINGE_JOINT, "type": "hinge", "child": "scissors_top", "axis": [0.0, 0.0, 1.0], "pos": [0.0, 0.0, 0.0],
+                  "range": [0.0, 1.0], "damping": 0.002, "frictionloss": 0.002, "armature": 1.0e-5},
+        "keypoints_note": "25 per half, spread (farthest-point) over the ring and shank surfaces fingers touch, seed 0",
+        "keypoints": kps,
+    }
+    return doc, files
+
+
+SCREWDRIVER = dict(handle_len=0.10, handle_radius=0.016, shaft_len=0.12, shaft_radius=0.003, tip_width=0.0015)
+
+
+def _build_screwdriver():
+    S = SCREWDRIVER
+    R, L = S["handle_radius"], S["handle_len"]
+    ys = [-L, -L, -L + 0.002, -L + 0.006, -L + 0.012, -0.030, -0.014, -0.006, -0.006, 0.0, 0.0]
+    rs = [0, 0.010, 0.0135, 0.0152, R, R, 0.0145, 0.011, 0.0085, 0.0075, 0]
+    handle = _lathe(np.array(ys), np.array(rs), 48, flutes=6, depth=0.08)
+    r, Ls = S["shaft_radius"], S["shaft_len"]
+    shaft = _lathe(np.array([0.0, 0.0, Ls - 0.008, Ls - 0.0005, Ls]),
+                   np.array([0, r, r, S["tip_width"], 0]), 16)
+    rng = np.random.default_rng(0)
+    meshes = [("handle.stl", handle, "plastic"), ("shaft.stl", shaft, "steel")]
+    M, com, diag, iq = _mass_props([(m, mat) for _, m, mat in meshes])
+    kp = _farthest_points(_surface_samples([handle, shaft], 20000, rng), N_KEYPOINTS)
+    caps = [{"name": "handle", "type": "capsule", "fromto": _r([0, -L + R, 0, 0, -R, 0]), "radius": R},
+            {"name": "shaft", "type": "capsule", "fromto": _r([0, r, 0, 0, Ls - r, 0]), "radius": r}]
+    doc = {
+        "name": "screwdriver",
+        "description": "220 mm screwdriver: fluted plastic handle and steel shaft",
+        "length": _r(L + Ls),
+        "rest_height": _r(R),
+        "frame": ("origin at the handle/shaft junction; long axis +y; handle y in [-0.10, 0], shaft y in [0, 0.12], "
+                  "tip at +y; upright (working pose) = tip down = body -y along world +z; lying on the table: body "
+                  "z up, origin at z=rest_height"),
+        "dimensions": dict(S),
+        "materials": {"steel": DENSITY["steel"], "plastic": DENSITY["plastic"]},
+        "parts": [{"name": "screwdriver", "parent": None, "mass": _r(M, -6), "com": _r(com),
+                   "inertia": {"diag": _r(diag, -6), "quat": _r(iq)},
+                   "meshes": [{"file": f, "material": mat} for f, _, mat in meshes], "collision": caps}],
+        "joint": None,
+        "keypoints_note": "50 spread (farthest-point) uniformly over the whole surface, seed 0",
+        "keypoints": [{"part": "screwdriver", "pos": _r(k)} for k in kp],
+    }
+    return doc, {f: m for f, m, _ in meshes}
+
+
+def _r(x, nd: int = 7):
+    """Rounded for the YAML: ``nd`` decimals, or ``-nd`` significant digits when nd < 0."""
+    a = np.asarray(x, dtype=np.float64)
+    f = (lambda v: float(f"{v:.{-nd}g}")) if nd < 0 else (lambda v: float(np.round(v, nd)))
+    return f(a) if a.ndim == 0 else [f(v) for v in a]
+
+
+def rebuild(out_dir: Path = ASSET_DIR, tasks=TASKS) -> dict[str, str]:
+    """Regenerate the object assets deterministically; returns {relative file: sha256}."""
+    builders = {"scissors": _build_scissors, "screwdriver": _build_screwdriver}
+    hashes = {}
+    for task in tasks:
+        doc, files = builders[task]()
+        d = Path(out_dir) / task
+        d.mkdir(parents=True, exist_ok=True)
+        for f, m in files.items():
+            data = trimesh.exchange.stl.export_stl(m)
+            (d / f).write_bytes(data)
+            hashes[f"{task}/{f}"] = hashlib.sha256(data).hexdigest()
+        text = ("# Generated by `python -m stages.common.models.objects --rebuild`; do not edit by hand.\n"
+                "# Units SI (m, kg, kg m^2, rad); quaternions wxyz; values at 1x scale.\n"
+                + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=120))
+        (d / "object.yaml").write_text(text)
+        hashes[f"{task}/object.yaml"] = hashlib.sha256(text.encode()).hexdigest()
+    return hashes
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rebuild", action="store_true", help="regenerate assets/objects/*")
+    ap.add_argument("--out", type=Path, default=ASSET_DIR)
+    args = ap.parse_args(argv)
+    if args.rebuild:
+        for f, h in rebuild(args.out).items():
+            print(f"{h[:12]}  {f}")
+    else:
+        for t in TASKS:
+            o = load_object(t)
+            print(f"{t}: parts {o.parts}, mass {sum(p.mass for p in o.part_info):.4f} kg, length {o.length:.3f} m")
+
+
+if __name__ == "__main__":
+    main()

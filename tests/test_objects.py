@@ -1,0 +1,176 @@
+"""Task objects: asset generation, loading, keypoints, scissors kinematics, MuJoCo agreement."""
+
+import hashlib
+
+import mujoco
+import numpy as np
+import pytest
+import yaml
+
+from stages.common.errors import InputError
+from stages.common.geometry import axis_angle_to_quat, quat_to_mat, rot_z
+from stages.common.models.objects import (
+    ASSET_DIR,
+    HINGE_JOINT,
+    N_KEYPOINTS,
+    add_object,
+    keypoint_site,
+    load_object,
+    rebuild,
+)
+
+
+def _point_triangle_distance(p, tris):
+    """Distance from each point (N,3) to the nearest of triangles (T,3,3) (Ericson's closest point)."""
+    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+    out = np.empty(len(p))
+    for i, x in enumerate(p):
+        # project onto the plane, clamp with barycentric fallbacks through edge distances
+        n = np.cross(b - a, c - a)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        d_plane = np.einsum("ij,ij->i", x - a, n)
+        q = x - d_plane[:, None] * n
+        def inside(u, v, w):
+            return np.einsum("ij,ij->i", np.cross(v - u, q - u), n) >= 0
+        ins = inside(a, b, c) & inside(b, c, a) & inside(c, a, b)
+        def seg(u, v):
+            t = np.clip(np.einsum("ij,ij->i", x - u, v - u) / np.einsum("ij,ij->i", v - u, v - u), 0, 1)
+            return np.linalg.norm(x - (u + t[:, None] * (v - u)), axis=1)
+        d = np.minimum(np.minimum(seg(a, b), seg(b, c)), seg(c, a))
+        d = np.where(ins, np.abs(d_plane), d)
+        out[i] = d.min()
+    return out
+
+
+def test_rebuild_is_deterministic_and_matches_committed(tmp_path):
+    h1 = rebuild(tmp_path / "a")
+    h2 = rebuild(tmp_path / "b")
+    assert h1 == h2
+    for rel, h in h1.items():
+        assert hashlib.sha256((ASSET_DIR / rel).read_bytes()).hexdigest() == h, f"{rel} differs from the generator"
+
+
+@pytest.mark.parametrize("task, length", [("scissors", 0.205), ("screwdriver", 0.22)])
+@pytest.mark.parametrize("scale", [1.0, 2.0])
+def test_dimensions_masses_keypoints_on_surface(task, length, scale):
+    o = load_object(task, scale)
+    assert o.keypoints_local.shape == (N_KEYPOINTS, 3) and o.keypoint_part.shape == (N_KEYPOINTS,)
+    assert o.length == pytest.approx(length * scale, abs=1e-9)
+    meshes = o.visual_meshes()
+    # the visual extents in the part frames give the overall length (all parts at theta = 0)
+    allv = np.concatenate([m.vertices for ms in meshes.values() for m in ms])
+    axis = 0 if task == "scissors" else 1
+    assert np.ptp(allv[:, axis]) == pytest.approx(length * scale, rel=0.01)
+    for ms in meshes.values():
+        for m in ms:
+            assert m.is_watertight and m.volume > 0
+    # masses scale with s^3 and are plausible for a real tool (60-150 g at 1x)
+    total = sum(p.mass for p in o.part_info)
+    assert 0.06 * scale**3 < total < 0.15 * scale**3
+    # keypoints lie on the visual surface of their part
+    for k, pname in enumerate(o.parts):
+        sel = o.keypoint_part == k
+        tris = np.concatenate([m.triangles for m in meshes[pname]])
+        assert _point_triangle_distance(o.keypoints_local[sel], tris).max() < 1e-6 * scale
+    if task == "scissors":
+        # split between the halves, on the handles (behind the pivot)
+        assert np.bincount(o.keypoint_part).tolist() == [25, 25]
+        assert np.all(o.keypoints_local[:, 0] < 0)
+        assert np.all(o.keypoints_local[o.keypoint_part == 0, 1] > 0) and np.all(o.keypoints_local[o.keypoint_part == 1, 1] < 0)
+    else:
+        # uniform: spread over the whole length, nearest-neighbour spacing fairly even
+        y = o.keypoints_local[:, 1]
+        assert y.min() < -0.09 * scale and y.max() > 0.11 * scale
+        d = np.linalg.norm(o.keypoints_local[:, None] - o.keypoints_local[None], axis=-1) + np.eye(N_KEYPOINTS)
+        nn = d.min(1)
+        assert nn.max() / nn.min() < 4
+
+
+def test_scissors_kinematics_analytic():
+    o = load_object("scissors", 2.0)
+    rng = np.random.default_rng(1)
+    pos = rng.normal(size=(7, 3))
+    aa = rng.normal(size=(7, 3))
+    quat = axis_angle_to_quat(aa)
+    theta = rng.uniform(0, 1.0, size=7)
+    axes = o.blade_axes_world(pos, quat, theta)
+    R = quat_to_mat(quat)
+    # bottom blade = body +x; top blade = body rot_z(theta) +x; both orthogonal to the hinge axis (body z)
+    np.testing.assert_allclose(axes[:, 0], R[:, :, 0], atol=1e-12)
+    np.testing.assert_allclose(axes[:, 1], (R @ rot_z(theta))[:, :, 0], atol=1e-12)
+    np.testing.assert_allclose(np.arccos(np.sum(axes[:, 0] * axes[:, 1], -1)), theta, atol=1e-9)
+    np.testing.assert_allclose(np.sum(axes * R[:, None, :, 2], -1), 0, atol=1e-12)
+    # opening spreads the rings: top ring keypoints move away from the bottom ones
+    kw0 = o.keypoints_world(np.zeros(3), np.array([1.0, 0, 0, 0]), 0.0)
+    kw1 = o.keypoints_world(np.zeros(3), np.array([1.0, 0, 0, 0]), 0.8)
+    top = o.keypoint_part == 1
+    np.testing.assert_allclose(kw1[~top], kw0[~top])
+    gap0 = np.linalg.norm(kw0[top].mean(0) - kw0[~top].mean(0))
+    gap1 = np.linalg.norm(kw1[top].mean(0) - kw1[~top].mean(0))
+    assert gap1 > gap0 + 0.05
+    # vectorised shapes
+    assert o.keypoints_world(pos[None], quat[None], theta[None]).shape == (1, 7, N_KEYPOINTS, 3)
+    assert o.hinge.range == (0.0, 1.0)
+
+
+@pytest.mark.parametrize("task", ["scissors", "screwdriver"])
+def test_mujoco_agrees_with_numpy_kinematics_and_mass(task):
+    o = load_object(task, 1.5)
+    spec = mujoco.MjSpec()
+    add_object(spec, o)
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        pos = rng.normal(size=3) * 0.1
+        quat = axis_angle_to_quat(rng.normal(size=3))
+        d.qpos[:3], d.qpos[3:7] = pos, quat
+        theta = rng.uniform(0, 1.0)
+        if o.hinge is not None:
+            d.qpos[m.joint(HINGE_JOINT).qposadr[0]] = theta
+        mujoco.mj_kinematics(m, d)
+        sites = np.array([d.site(keypoint_site(i)).xpos for i in range(N_KEYPOINTS)])
+        np.testing.assert_allclose(o.keypoints_world(pos, quat, theta), sites, atol=1e-12)
+    np.testing.assert_allclose(m.body_mass[1:].sum(), sum(p.mass for p in o.part_info), rtol=1e-12)
+    # the rest pose lies on a table top at z = 0: lowest collision point at z = 0
+    mujoco.mj_resetData(m, d)
+    mujoco.mj_kinematics(m, d)
+    gids = [i for i in range(m.ngeom) if m.geom_contype[i]]
+    low = min(d.geom_xpos[g][2] - m.geom_size[g][0] - abs(d.geom_xmat[g].reshape(3, 3)[2, 2]) * m.geom_size[g][1] for g in gids)
+    assert low == pytest.approx(0.0, abs=1e-4 * 1.5)
+
+
+def _write(tmp_path, doc):
+    src = ASSET_DIR / "scissors"
+    d = tmp_path / "scissors_bad"
+    d.mkdir()
+    for f in src.glob("*.stl"):
+        (d / f.name).write_bytes(f.read_bytes())
+    p = d / "object.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    return p
+
+
+@pytest.mark.parametrize("mutate, field", [
+    (lambda d: d.pop("keypoints"), "keypoints"),
+    (lambda d: d["keypoints"].pop(), "keypoints"),
+    (lambda d: d["parts"][0]["inertia"].update(diag=[1, -1, 1]), "parts[0].inertia.diag"),
+    (lambda d: d["parts"][1]["collision"][0].update(type="cylinder"), "parts[1].collision[0].type"),
+    (lambda d: d["parts"][0]["meshes"][0].update(file="missing.stl"), "parts[0].meshes[0].file"),
+    (lambda d: d["joint"].update(range=[1.0, 0.0]), "joint.range"),
+    (lambda d: d["keypoints"][3].update(part="nope"), "keypoints[3].part"),
+    (lambda d: d["parts"][0].update(mass="heavy"), "parts[0].mass"),
+])
+def test_malformed_object_file_one_clear_line(tmp_path, mutate, field):
+    doc = yaml.safe_load((ASSET_DIR / "scissors" / "object.yaml").read_text())
+    mutate(doc)
+    p = _write(tmp_path, doc)
+    with pytest.raises(InputError) as e:
+        load_object(p)
+    msg = str(e.value)
+    assert "\n" not in msg and str(p) in msg and f"'{field}'" in msg
+
+
+def test_unknown_task_lists_choices():
+    with pytest.raises(InputError, match="scissors, screwdriver"):
+        load_object("hammer")
