@@ -19,13 +19,11 @@ import numpy as np
 from ..common.artifacts import Artifact, read_artifact
 from ..common.demo import Demo
 from ..common.errors import InputError
-from ..common.geometry import axis_angle_to_quat, quat_to_mat, slerp_quats
+from ..common.cameras import cameras_from_calibration
+from ..common.geometry import slerp_quats
 from ..common.keypoints import NUM_KEYPOINTS
 from .checks import check_timestamps
 from .motive import MocapTrack, read_motive_csv
-
-MAX_CAMERA_DISTANCE_M = 20.0
-
 
 # --------------------------------------------------------------------------------------------
 # calibration
@@ -33,7 +31,8 @@ MAX_CAMERA_DISTANCE_M = 20.0
 
 def read_calibration(path: str | Path) -> list[dict]:
     """Cameras as ``[{"id", "K", "dist", "R", "t", "image_size"}]`` (OpenCV: x_cam = R x_world + t,
-    t in metres, dist k1 k2 p1 p2 [k3 ...], image_size [width, height] px)."""
+    t in metres, dist k1 k2 p1 p2 [k3 ...], image_size [width, height] px), checked by the shared
+    camera model (`stages.common.cameras`). The file holds ``{"cameras": [...]}``."""
     path = Path(path)
     if not path.exists():
         raise InputError(path, None, "does not exist (camera calibration)")
@@ -42,64 +41,10 @@ def read_calibration(path: str | Path) -> list[dict]:
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise InputError(path, None, f"is not valid JSON ({e})") from None
     if isinstance(doc, dict) and isinstance(doc.get("data"), dict) and "cameras" in doc["data"]:
-        doc = doc["data"]
-    cams = doc.get("cameras") if isinstance(doc, dict) else doc
-    if not isinstance(cams, list) or not cams:
-        raise InputError(path, "cameras", "is missing or empty; expected a list of cameras")
-    out, seen = [], set()
-    for i, cam in enumerate(cams):
-        if not isinstance(cam, dict):
-            raise InputError(path, f"cameras[{i}]", "is not an object")
-        cid = cam.get("id")
-        if not isinstance(cid, str) or not cid:
-            raise InputError(path, f"cameras[{i}].id", f"must be a non-empty string, got {cid!r}")
-        if cid in seen:
-            raise InputError(path, f"cameras[{i}].id", f"'{cid}' appears twice")
-        seen.add(cid)
-        out.append(_camera(path, f"cameras[{cid}]", cam))
-    return out
-
-
-def _num(path: Path, field: str, value, shape: tuple) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(path, field, f"is not numeric (got {value!r:.60})") from None
-    if arr.shape != shape:
-        raise InputError(path, field, f"has shape {arr.shape}, expected {shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(path, field, "has a NaN/inf value")
-    return arr
-
-
-def _camera(path: Path, label: str, cam: dict) -> dict:
-    for key in ("K", "dist", "image_size"):
-        if key not in cam:
-            raise InputError(path, f"{label}.{key}", "is missing")
-    K = _num(path, f"{label}.K", cam["K"], (3, 3))
-    if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]):
-        raise InputError(path, f"{label}.K", "is not a camera matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
-    dist = np.asarray(cam["dist"], dtype=np.float64).reshape(-1) if isinstance(cam["dist"], list) else None
-    if dist is None or len(dist) not in (4, 5, 8) or not np.all(np.isfinite(dist)):
-        raise InputError(path, f"{label}.dist", "expected 4, 5 or 8 OpenCV coefficients k1 k2 p1 p2 [k3 [k4 k5 k6]]")
-    if "R" in cam:
-        R = _num(path, f"{label}.R", cam["R"], (3, 3))
-    elif "rvec" in cam:
-        R = quat_to_mat(axis_angle_to_quat(_num(path, f"{label}.rvec", cam["rvec"], (3,))))
-    else:
-        raise InputError(path, f"{label}.R", "is missing (world -> camera rotation, or rvec)")
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
-        raise InputError(path, f"{label}.R", "is not a rotation matrix (orthonormal, det +1)")
-    t = _num(path, f"{label}.t", cam.get("t", cam.get("tvec")), (3,))
-    # the camera centre -R^T t must be within a room of the origin; farther means millimetres
-    if np.linalg.norm(t) > MAX_CAMERA_DISTANCE_M:
-        raise InputError(path, f"{label}.t", f"is {np.linalg.norm(t):.4g} from the origin; expected metres "
-                                             f"(< {MAX_CAMERA_DISTANCE_M:g} m; millimetres labelled as metres?)")
-    size = cam["image_size"]
-    if (not isinstance(size, list) or len(size) != 2 or not all(isinstance(s, int) and s > 0 for s in size)):
-        raise InputError(path, f"{label}.image_size", f"expected [width, height] positive integers, got {size!r}")
-    return {"id": cam["id"], "K": K.tolist(), "dist": dist.tolist(), "R": R.tolist(), "t": t.tolist(),
-            "image_size": [int(size[0]), int(size[1])]}
+        doc = doc["data"]  # a calibration wrapped as a regrind JSON artifact
+    if isinstance(doc, list):
+        doc = {"cameras": doc}
+    return [c.to_dict() for c in cameras_from_calibration(doc, path)]
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,0 +1,1 @@
+"""regrind-inspect: describe and validate any regrind artifact."""
