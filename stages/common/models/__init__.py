@@ -1,1 +1,5 @@
-"""Robot hands, task objects and the task-hand scenes built from them."""
+"""Robot hands, task objects and the task-hand scenes built from them.
+
+Hands: `hand_config.load_hand_config(name_or_path) -> HandConfig`, `hands.hand_spec(cfg) -> MjSpec`,
+`hands.hand_model(cfg) -> MjModel`, `hands.hand_xml(cfg) -> str` (see README "Robot hands").
+"""

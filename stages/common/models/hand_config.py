@@ -1,0 +1,334 @@
+"""Hand configs: `assets/hands/<hand>/hand.yaml`, one file per robot hand, beside its MJCF or URDF.
+
+`load_hand_config(name_or_path)` reads and validates the file against the hand model and returns a
+`HandConfig`. Every problem raises `InputError` with one line naming the yaml file, the field and,
+for a name that is not in the model, the valid choices. Fields (see README "Robot hands"):
+
+    name             str
+    mjcf             model file, relative to the yaml, or `pkg:<package>/<relative path>`
+                     (a file inside an installed Python package); .xml (MJCF) or .urdf
+    palm_body        body carrying the hand (no joint of its own); the scene mounts it on the wrist
+    joints           actuated joint names, in the model's tree order (= qpos and actuator order)
+    actuators        {default: {kp, kd, force_limit}, <joint>: {...}}: position servo per joint
+    default_pose     one angle per joint [rad], inside the joint ranges
+    keypoints        [{human: <OpenPose name>, site: <site>, weight: >= 0}]; unlisted humans dropped
+    fingertip_sites  {thumb, index, middle, ring[, little]: <site>}
+    collision_exclude [[body-or-geom, body-or-geom], ...]
+    wrist_to_palm    {pos: [3], quat: [4] wxyz}: the palm body frame in the human wrist frame
+    object_scale     {scissors: s, screwdriver: s}
+  optional:
+    sites            [{name, body, pos: [3]}]: sites added by code (for a vendor file without them)
+    collision        file (relative to the yaml) of primitive collision geoms that replace the
+                     model's mesh collisions; format in `stages.common.models.hands`
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from stages.common.errors import InputError
+from stages.common.keypoints import OPENPOSE_NAMES
+
+HANDS_DIR = Path(__file__).resolve().parents[3] / "assets" / "hands"
+REQUIRED = ("name", "mjcf", "palm_body", "joints", "actuators", "default_pose", "keypoints",
+            "fingertip_sites", "collision_exclude", "wrist_to_palm", "object_scale")
+OPTIONAL = ("sites", "collision")
+FINGERTIPS_REQUIRED = ("thumb", "index", "middle", "ring")
+FINGERTIPS_ALLOWED = FINGERTIPS_REQUIRED + ("little",)
+TASKS = ("scissors", "screwdriver")
+ACTUATOR_FIELDS = ("kp", "kd", "force_limit")
+
+
+@dataclass(frozen=True)
+class Actuator:
+    kp: float
+    kd: float
+    force_limit: float
+
+
+@dataclass(frozen=True)
+class Keypoint:
+    human: str
+    site: str
+    weight: float
+
+    @property
+    def index(self) -> int:
+        """OpenPose index of the human keypoint."""
+        return OPENPOSE_NAMES.index(self.human)
+
+
+@dataclass(frozen=True)
+class ExtraSite:
+    name: str
+    body: str
+    pos: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class HandConfig:
+    name: str
+    path: Path  # the yaml file
+    mjcf: Path  # resolved model file (.xml or .urdf)
+    palm_body: str
+    joints: tuple[str, ...]
+    actuators: tuple[Actuator, ...]  # one per joint, in `joints` order
+    default_pose: np.ndarray  # (J,)
+    keypoints: tuple[Keypoint, ...]
+    fingertip_sites: dict[str, str]
+    collision_exclude: tuple[tuple[str, str], ...]
+    wrist_to_palm_pos: np.ndarray  # (3,)
+    wrist_to_palm_quat: np.ndarray  # (4,) wxyz, unit
+    object_scale: dict[str, float]
+    sites: tuple[ExtraSite, ...] = ()
+    collision: Path | None = None
+    joint_ranges: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (J, 2) from the model
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.joints)
+
+    @property
+    def keypoint_indices(self) -> np.ndarray:
+        """OpenPose indices of the used human keypoints, in `keypoints` order."""
+        return np.array([k.index for k in self.keypoints], dtype=np.int64)
+
+    @property
+    def keypoint_sites(self) -> tuple[str, ...]:
+        return tuple(k.site for k in self.keypoints)
+
+    @property
+    def keypoint_weights(self) -> np.ndarray:
+        return np.array([k.weight for k in self.keypoints], dtype=np.float64)
+
+    @property
+    def dropped_keypoints(self) -> tuple[str, ...]:
+        used = {k.human for k in self.keypoints}
+        return tuple(n for n in OPENPOSE_NAMES if n not in used)
+
+    @property
+    def kp(self) -> np.ndarray:
+        return np.array([a.kp for a in self.actuators])
+
+    @property
+    def kd(self) -> np.ndarray:
+        return np.array([a.kd for a in self.actuators])
+
+    @property
+    def force_limit(self) -> np.ndarray:
+        return np.array([a.force_limit for a in self.actuators])
+
+
+def resolve_model_path(spec: str, base: Path, source: Path, field_name: str = "mjcf") -> Path:
+    """`pkg:<package>/<rel>` -> file inside the installed package; else a path relative to `base`."""
+    if not isinstance(spec, str) or not spec:
+        raise InputError(source, field_name, "expected a file path or pkg:<package>/<relative path>")
+    if spec.startswith("pkg:"):
+        pkg, _, rel = spec[4:].partition("/")
+        found = importlib.util.find_spec(pkg) if pkg else None
+        if found is None or not found.submodule_search_locations:
+            raise InputError(source, field_name, f"package '{pkg}' is not installed (pip install it, e.g. the "
+                             f"project's optional extra)")
+        path = Path(list(found.submodule_search_locations)[0]) / rel
+    else:
+        path = (base / spec).resolve()
+    if not path.is_file():
+        raise InputError(source, field_name, f"file not found: {path}")
+    return path
+
+
+def _num(value, source, fld, *, lo=-math.inf, hi=math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(source, fld, f"expected a number, got {value!r}")
+    if not lo <= value <= hi:
+        raise InputError(source, fld, f"expected a value in [{lo}, {hi}], got {value}")
+    return float(value)
+
+
+def _vec(value, n, source, fld) -> np.ndarray:
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        got = f"{len(value)} values" if isinstance(value, (list, tuple)) else repr(value)
+        raise InputError(source, fld, f"expected a list of {n} numbers, got {got}")
+    return np.array([_num(v, source, f"{fld}[{i}]") for i, v in enumerate(value)])
+
+
+def _choices(names) -> str:
+    names = sorted(n for n in names if n)
+    return ", ".join(names) if len(names) <= 40 else ", ".join(names[:40]) + f", ... ({len(names)} in all)"
+
+
+def _check_name(name, valid, source, fld, kind) -> str:
+    if not isinstance(name, str):
+        raise InputError(source, fld, f"expected a {kind} name, got {name!r}")
+    if name not in valid:
+        raise InputError(source, fld, f"{kind} '{name}' not in the model; valid {kind}s: {_choices(valid)}")
+    return name
+
+
+def find_hand_yaml(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.is_file():
+        return p
+    if p.is_dir():
+        return p / "hand.yaml"
+    candidate = HANDS_DIR / str(name_or_path) / "hand.yaml"
+    if candidate.is_file():
+        return candidate
+    known = sorted(d.name for d in HANDS_DIR.iterdir() if (d / "hand.yaml").is_file()) if HANDS_DIR.is_dir() else []
+    raise InputError(str(name_or_path), None, f"no such hand: expected a hand.yaml path or one of: {', '.join(known)}")
+
+
+def load_hand_config(name_or_path: str | Path) -> HandConfig:
+    """Load and validate a hand config by hand name (folder under assets/hands) or yaml path."""
+    path = find_hand_yaml(name_or_path)
+    if not path.is_file():
+        raise InputError(path, None, "file not found")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise InputError(path, None, f"not valid YAML: {str(e).splitlines()[0]}") from None
+    if not isinstance(raw, dict):
+        raise InputError(path, None, "expected a mapping of hand config fields")
+    for key in REQUIRED:
+        if key not in raw:
+            raise InputError(path, key, "missing required field")
+    unknown = sorted(set(raw) - set(REQUIRED) - set(OPTIONAL))
+    if unknown:
+        raise InputError(path, unknown[0], f"unknown field; valid fields: {', '.join(REQUIRED + OPTIONAL)}")
+
+    name = raw["name"]
+    if not isinstance(name, str) or not name:
+        raise InputError(path, "name", "expected a non-empty string")
+    model_path = resolve_model_path(raw["mjcf"], path.parent, path)
+
+    collision = None
+    if raw.get("collision") is not None:
+        collision = resolve_model_path(raw["collision"], path.parent, path, "collision")
+
+    sites = []
+    for i, s in enumerate(raw.get("sites") or []):
+        fld = f"sites[{i}]"
+        if not isinstance(s, dict) or set(s) != {"name", "body", "pos"}:
+            raise InputError(path, fld, "expected {name, body, pos}")
+        if not isinstance(s["name"], str):
+            raise InputError(path, f"{fld}.name", "expected a string")
+        sites.append(ExtraSite(s["name"], s["body"], tuple(_vec(s["pos"], 3, path, f"{fld}.pos"))))
+
+    # names in the model, from MuJoCo (which also compiles URDF)
+    from stages.common.models.hands import model_names
+
+    names = model_names(model_path, path, collision)
+    for i, s in enumerate(sites):
+        _check_name(s.body, names["body"], path, f"sites[{i}].body", "body")
+        if s.name in names["site"]:
+            raise InputError(path, f"sites[{i}].name", f"site '{s.name}' already exists in the model")
+    site_names = set(names["site"]) | {s.name for s in sites}
+
+    palm = _check_name(raw["palm_body"], names["body"], path, "palm_body", "body")
+
+    joints = raw["joints"]
+    if not isinstance(joints, list) or not joints:
+        raise InputError(path, "joints", "expected a non-empty list of joint names")
+    for i, j in enumerate(joints):
+        _check_name(j, names["joint"], path, f"joints[{i}]", "joint")
+    if len(set(joints)) != len(joints):
+        raise InputError(path, "joints", "joint names repeat")
+    tree_order = [j for j in names["joint"] if j in set(joints)]
+    if tree_order != list(joints):
+        raise InputError(path, "joints", f"expected the model's tree (qpos) order: {', '.join(tree_order)}")
+    ranges = np.array([names["range"][j] for j in joints])
+
+    acts = raw["actuators"]
+    if not isinstance(acts, dict):
+        raise InputError(path, "actuators", "expected a mapping {default: {kp, kd, force_limit}, <joint>: {...}}")
+    for key in acts:
+        if key != "default":
+            _check_name(key, set(joints), path, f"actuators.{key}", "joint")
+    actuators = []
+    for j in joints:
+        merged = {**(acts.get("default") or {}), **(acts.get(j) or {})}
+        for k in ACTUATOR_FIELDS:
+            if k not in merged:
+                raise InputError(path, f"actuators.{j}.{k}", "missing (give it per joint or under actuators.default)")
+        extra = sorted(set(merged) - set(ACTUATOR_FIELDS))
+        if extra:
+            raise InputError(path, f"actuators.{j}.{extra[0]}", f"unknown field; valid: {', '.join(ACTUATOR_FIELDS)}")
+        actuators.append(Actuator(*(_num(merged[k], path, f"actuators.{j}.{k}", lo=0.0) for k in ACTUATOR_FIELDS)))
+
+    pose = _vec(raw["default_pose"], len(joints), path, "default_pose")
+    for i, (v, (lo, hi)) in enumerate(zip(pose, ranges, strict=True)):
+        if not lo - 1e-9 <= v <= hi + 1e-9:
+            raise InputError(path, f"default_pose[{i}]", f"{v} outside the range [{lo}, {hi}] of joint {joints[i]}")
+
+    kps = raw["keypoints"]
+    if not isinstance(kps, list) or not kps:
+        raise InputError(path, "keypoints", "expected a non-empty list of {human, site, weight}")
+    keypoints = []
+    for i, k in enumerate(kps):
+        fld = f"keypoints[{i}]"
+        if not isinstance(k, dict) or set(k) != {"human", "site", "weight"}:
+            raise InputError(path, fld, "expected {human, site, weight}")
+        if k["human"] not in OPENPOSE_NAMES:
+            raise InputError(path, f"{fld}.human", f"unknown human keypoint {k['human']!r}; valid: "
+                             f"{', '.join(OPENPOSE_NAMES)}")
+        _check_name(k["site"], site_names, path, f"{fld}.site", "site")
+        keypoints.append(Keypoint(k["human"], k["site"], _num(k["weight"], path, f"{fld}.weight", lo=0.0)))
+    humans = [k.human for k in keypoints]
+    if len(set(humans)) != len(humans):
+        raise InputError(path, "keypoints", "a human keypoint is listed twice")
+
+    tips = raw["fingertip_sites"]
+    if not isinstance(tips, dict):
+        raise InputError(path, "fingertip_sites", f"expected a mapping with keys {', '.join(FINGERTIPS_REQUIRED)}")
+    for f in FINGERTIPS_REQUIRED:
+        if f not in tips:
+            raise InputError(path, f"fingertip_sites.{f}", "missing")
+    for f, s in tips.items():
+        if f not in FINGERTIPS_ALLOWED:
+            raise InputError(path, f"fingertip_sites.{f}", f"unknown finger; valid: {', '.join(FINGERTIPS_ALLOWED)}")
+        _check_name(s, site_names, path, f"fingertip_sites.{f}", "site")
+
+    excl = raw["collision_exclude"]
+    if not isinstance(excl, list):
+        raise InputError(path, "collision_exclude", "expected a list of [body-or-geom, body-or-geom] pairs")
+    bodies_geoms = set(names["body"]) | set(names["geom"])
+    exclude = []
+    for i, pair in enumerate(excl):
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise InputError(path, f"collision_exclude[{i}]", f"expected a pair [a, b], got {pair!r}")
+        for k, nm in enumerate(pair):
+            _check_name(nm, bodies_geoms, path, f"collision_exclude[{i}][{k}]", "body or geom")
+        exclude.append((pair[0], pair[1]))
+
+    w2p = raw["wrist_to_palm"]
+    if not isinstance(w2p, dict) or set(w2p) != {"pos", "quat"}:
+        raise InputError(path, "wrist_to_palm", "expected {pos: [x, y, z], quat: [w, x, y, z]}")
+    pos = _vec(w2p["pos"], 3, path, "wrist_to_palm.pos")
+    quat = _vec(w2p["quat"], 4, path, "wrist_to_palm.quat")
+    if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
+        raise InputError(path, "wrist_to_palm.quat", f"expected a unit quaternion, norm is {np.linalg.norm(quat):.6g}")
+
+    scale = raw["object_scale"]
+    if not isinstance(scale, dict):
+        raise InputError(path, "object_scale", f"expected a mapping {{{', '.join(TASKS)}}}")
+    for t in TASKS:
+        if t not in scale:
+            raise InputError(path, f"object_scale.{t}", "missing")
+    for t in scale:
+        if t not in TASKS:
+            raise InputError(path, f"object_scale.{t}", f"unknown object; valid: {', '.join(TASKS)}")
+    object_scale = {t: _num(scale[t], path, f"object_scale.{t}", lo=1e-3) for t in TASKS}
+
+    return HandConfig(
+        name=name, path=path.resolve(), mjcf=model_path, palm_body=palm, joints=tuple(joints),
+        actuators=tuple(actuators), default_pose=pose, keypoints=tuple(keypoints),
+        fingertip_sites=dict(tips), collision_exclude=tuple(exclude), wrist_to_palm_pos=pos,
+        wrist_to_palm_quat=quat / np.linalg.norm(quat), object_scale=object_scale, sites=tuple(sites),
+        collision=collision, joint_ranges=ranges,
+    )
