@@ -1,0 +1,314 @@
+"""The retargeting view of a scene: the robot's decision variables, its keypoint sites with their
+Jacobians, and signed distances (with witness points and normals) between the hand's collision
+geometry and the object and table.
+
+Kinematics and Jacobians come from MuJoCo (``mj_kinematics``/``mj_comPos``/``mj_jac``) on the task
+scene model, so the reference is expressed in exactly the qpos the env replays; the signed
+distances come from Coal (GJK/EPA) on Coal shapes built from the scene's collision geoms (meshes as
+their convex hulls). The variables are the scene's 6 wrist DoF followed by the hand joints (all
+scalar slide/hinge joints, so q is a plain vector and dq = q - q0); the object's joints are set from
+the demo and held fixed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import coal
+import mujoco
+import numpy as np
+
+from stages.common.errors import InputError
+
+WRIST_JOINTS = ("wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz")
+OBJECT_FREE = "object_free"
+OBJECT_HINGE = "object_hinge"
+
+
+@dataclass
+class Contacts:
+    """Hand-geometry / environment pairs closer than the margin at the current q.
+
+    ``phi`` (m,) signed distances [m] (< 0 penetrating); ``normal`` (m, 3) unit vectors from the
+    hand witness point towards the environment one; ``point`` (m, 3) the hand witness points;
+    ``jac`` (m, n) the rows d(phi)/dq = -normal^T J_hand(point) (the environment does not move with q);
+    ``pairs`` (m, 2) geom ids (hand, environment); ``kind`` (m,) 0 object, 1 table.
+    """
+
+    phi: np.ndarray
+    normal: np.ndarray
+    point: np.ndarray
+    jac: np.ndarray
+    pairs: np.ndarray
+    kind: np.ndarray
+
+    @property
+    def max_penetration(self) -> float:
+        return float(max(0.0, -self.phi.min())) if len(self.phi) else 0.0
+
+
+def _field(obj, name, default=None):
+    if isinstance(obj, dict):
+        return obj.get(name, default)
+    return getattr(obj, name, default)
+
+
+def keypoint_map(hand) -> list[tuple[str, str, float]]:
+    """(human keypoint name, robot site, weight) of the hand config's keypoint map (entries may be
+    dicts or objects with those attributes)."""
+    return [(str(_field(k, "human")), str(_field(k, "site")), float(_field(k, "weight", 1.0) or 1.0))
+            for k in hand.keypoints]
+
+
+def default_pose_vector(hand) -> np.ndarray:
+    """The hand config's default pose as a vector in hand.joints order (a list or a name->value map)."""
+    dp = hand.default_pose
+    if isinstance(dp, dict):
+        return np.array([float(dp.get(j, 0.0)) for j in hand.joints])
+    return np.asarray(dp, dtype=float).reshape(len(hand.joints))
+
+
+def _coal_shape(m: mujoco.MjModel, g: int):
+    t, size = int(m.geom_type[g]), m.geom_size[g]
+    G = mujoco.mjtGeom
+    if t == G.mjGEOM_SPHERE:
+        return coal.Sphere(float(size[0]))
+    if t == G.mjGEOM_CAPSULE:
+        return coal.Capsule(float(size[0]), float(2 * size[1]))
+    if t == G.mjGEOM_CYLINDER:
+        return coal.Cylinder(float(size[0]), float(2 * size[1]))
+    if t == G.mjGEOM_BOX:
+        return coal.Box(*(2 * size).astype(float))
+    if t == G.mjGEOM_ELLIPSOID:
+        return coal.Ellipsoid(*size.astype(float))
+    if t == G.mjGEOM_PLANE:
+        return coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0)
+    if t == G.mjGEOM_MESH:
+        mid = int(m.geom_dataid[g])
+        a, n = int(m.mesh_vertadr[mid]), int(m.mesh_vertnum[mid])
+        verts = np.asarray(m.mesh_vert[a:a + n], dtype=np.float64)
+        return coal.Convex.convexHull(verts, False, None)
+    raise InputError(None, f"geom {m.geom(g).name or g}", f"unsupported collision geom type {t}")
+
+
+def _subtree_bodies(m: mujoco.MjModel, root: int) -> set[int]:
+    out = {root}
+    for b in range(m.nbody):
+        p = b
+        while p > 0:
+            if p in out:
+                out.add(b)
+                break
+            p = int(m.body_parentid[p])
+    return out
+
+
+class SceneModel:
+    """Kinematics + collision of one task scene for the retargeter (see the module docstring).
+
+    ``hand`` needs ``palm_body``, ``joints``, ``keypoints`` ([{human, site, weight}]),
+    ``collision_exclude`` ([[geom-or-body, geom-or-body]]) and ``default_pose`` (HandConfig).
+    """
+
+    def __init__(self, model: mujoco.MjModel, hand, margin: float = 0.1):
+        self.m = model
+        self.d = mujoco.MjData(model)
+        self.margin = float(margin)
+        m = model
+
+        def jid(name):
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if j < 0:
+                raise InputError(None, f"scene joint {name}", "not found in the scene model")
+            return j
+
+        self.var_names = list(WRIST_JOINTS) + list(hand.joints)
+        jids = [jid(n) for n in self.var_names]
+        for n, j in zip(self.var_names, jids):
+            if int(m.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+                raise InputError(None, f"scene joint {n}", "must be a hinge or slide joint")
+        self.qadr = np.array([m.jnt_qposadr[j] for j in jids])
+        self.dadr = np.array([m.jnt_dofadr[j] for j in jids])
+        self.n = len(jids)
+        lim = np.array([m.jnt_range[j] if m.jnt_limited[j] else (-np.inf, np.inf) for j in jids], float)
+        self.lower, self.upper = lim[:, 0].copy(), lim[:, 1].copy()
+        self.default = np.zeros(self.n)
+        self.default[6:] = default_pose_vector(hand)
+
+        fj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, OBJECT_FREE)
+        self.obj_qadr = int(m.jnt_qposadr[fj]) if fj >= 0 else None
+        hj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, OBJECT_HINGE)
+        self.hinge_qadr = int(m.jnt_qposadr[hj]) if hj >= 0 else None
+
+        self.palm = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, hand.palm_body)
+        if self.palm < 0:
+            raise InputError(None, "palm_body", f"body {hand.palm_body!r} not in the scene model")
+        kmap = keypoint_map(hand)
+        self.keypoint_names = [h for h, _, _ in kmap]
+        self.keypoint_weights = np.array([w for _, _, w in kmap])
+        self.sites = []
+        for _, site, _ in kmap:
+            s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
+            if s < 0:
+                raise InputError(None, f"keypoints.site {site}", "site not in the scene model")
+            self.sites.append(s)
+        self.sites = np.array(self.sites)
+
+        # collision geometry: hand = palm subtree, object = object_free body subtree, table = rest
+        hand_bodies = _subtree_bodies(m, self.palm)
+        obj_bodies = _subtree_bodies(m, int(m.jnt_bodyid[fj])) if fj >= 0 else set()
+        coll = [g for g in range(m.ngeom) if (m.geom_contype[g] | m.geom_conaffinity[g]) != 0]
+        self.hand_geoms = np.array([g for g in coll if m.geom_bodyid[g] in hand_bodies], int)
+        self.env_geoms = np.array([g for g in coll if m.geom_bodyid[g] not in hand_bodies], int)
+        self.env_kind = np.array([0 if m.geom_bodyid[g] in obj_bodies else 1 for g in self.env_geoms], int)
+        self.shapes = {int(g): _coal_shape(m, int(g)) for g in coll}
+        excl = set()
+        for a, b in getattr(hand, "collision_exclude", []) or []:
+            for ga in self._geoms_named(a):
+                for gb in self._geoms_named(b):
+                    excl.add((ga, gb))
+                    excl.add((gb, ga))
+        self.allowed = np.array([[(int(h), int(e)) not in excl for e in self.env_geoms] for h in self.hand_geoms],
+                                bool).reshape(len(self.hand_geoms), len(self.env_geoms))
+        self._req = coal.DistanceRequest()
+        self._req.enable_signed_distance = True
+        self._req.enable_nearest_points = True
+        self._res = coal.DistanceResult()
+        self._jacp = np.zeros((3, m.nv))
+        self._jacs = np.zeros((len(self.sites), 3, m.nv))
+        self.timers = {"kinematics": 0.0, "distances": 0.0}
+
+    def _geoms_named(self, name: str) -> list[int]:
+        m = self.m
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+        if g >= 0:
+            return [g]
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+        if b >= 0:
+            return [i for i in range(m.ngeom) if m.geom_bodyid[i] == b]
+        raise InputError(None, "collision_exclude", f"{name!r} is neither a geom nor a body of the scene")
+
+    # ---------------------------------------------------------------------------------------------
+    def set_object(self, pos=None, quat=None, joint=None) -> None:
+        """Set the object's free joint (pos, quat wxyz) and hinge angle in the scene qpos."""
+        if self.obj_qadr is not None and pos is not None:
+            self.d.qpos[self.obj_qadr:self.obj_qadr + 3] = pos
+            self.d.qpos[self.obj_qadr + 3:self.obj_qadr + 7] = quat
+        if self.hinge_qadr is not None and joint is not None:
+            self.d.qpos[self.hinge_qadr] = joint
+
+    def full_qpos(self, q: np.ndarray) -> np.ndarray:
+        self.d.qpos[self.qadr] = q
+        return self.d.qpos.copy()
+
+    def forward(self, q: np.ndarray) -> None:
+        """Kinematics at q (the object as last set)."""
+        import time
+
+        t0 = time.perf_counter()
+        self.d.qpos[self.qadr] = q
+        mujoco.mj_kinematics(self.m, self.d)
+        mujoco.mj_comPos(self.m, self.d)
+        self.timers["kinematics"] += time.perf_counter() - t0
+
+    def keypoints(self) -> np.ndarray:
+        """(K, 3) robot keypoint sites in world at the last forward()."""
+        return self.d.site_xpos[self.sites].copy()
+
+    def keypoint_jacobians(self) -> np.ndarray:
+        """(K, 3, n) d(site position)/dq at the last forward()."""
+        import time
+
+        t0 = time.perf_counter()
+        for i, s in enumerate(self.sites):
+            mujoco.mj_jacSite(self.m, self.d, self._jacs[i], None, int(s))
+        out = self._jacs[:, :, self.dadr]
+        self.timers["kinematics"] += time.perf_counter() - t0
+        return out
+
+    def point_jacobian(self, point: np.ndarray, body: int) -> np.ndarray:
+        """(3, n) Jacobian of a world point fixed to ``body``."""
+        mujoco.mj_jac(self.m, self.d, self._jacp, None, point, body)
+        return self._jacp[:, self.dadr]
+
+    def palm_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.d.xpos[self.palm].copy(), self.d.xquat[self.palm].copy()
+
+    def site_pos(self, names) -> np.ndarray:
+        ids = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_SITE, n) for n in names]
+        return self.d.site_xpos[ids].copy()
+
+    # ---------------------------------------------------------------------------------------------
+    def _candidates(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        """Broadphase: (hand index, env index) pairs whose bounding volumes are within margin
+        (hand geoms as bounding spheres; environment boxes as oriented boxes, others as spheres)."""
+        m, d = self.m, self.d
+        hc = d.geom_xpos[self.hand_geoms]
+        hr = m.geom_rbound[self.hand_geoms]
+        dist = np.empty((len(self.hand_geoms), len(self.env_geoms)))
+        for j, g in enumerate(self.env_geoms):
+            t = int(m.geom_type[g])
+            if t == mujoco.mjtGeom.mjGEOM_BOX:
+                R = d.geom_xmat[g].reshape(3, 3)
+                loc = (hc - d.geom_xpos[g]) @ R
+                ex = np.maximum(np.abs(loc) - m.geom_size[g], 0.0)
+                dist[:, j] = np.linalg.norm(ex, axis=1) - hr
+            elif t == mujoco.mjtGeom.mjGEOM_PLANE:
+                nrm = d.geom_xmat[g].reshape(3, 3)[:, 2]
+                dist[:, j] = (hc - d.geom_xpos[g]) @ nrm - hr
+            else:
+                dist[:, j] = np.linalg.norm(hc - d.geom_xpos[g], axis=1) - hr - m.geom_rbound[g]
+        ok = (dist < margin) & self.allowed
+        return np.nonzero(ok)
+
+    def _tf(self, g: int) -> coal.Transform3s:
+        return coal.Transform3s(self.d.geom_xmat[g].reshape(3, 3), self.d.geom_xpos[g])
+
+    def contacts(self, margin: float | None = None, jacobians: bool = True) -> Contacts:
+        """Signed distances of every allowed hand/environment pair within ``margin`` (at the last
+        forward()); with ``jacobians`` the constraint rows d(phi)/dq."""
+        import time
+
+        t0 = time.perf_counter()
+        margin = self.margin if margin is None else margin
+        hi, ei = self._candidates(margin)
+        phis, normals, points, pairs, kinds = [], [], [], [], []
+        tfs: dict[int, coal.Transform3s] = {}
+        for a, b in zip(hi, ei):
+            gh, ge = int(self.hand_geoms[a]), int(self.env_geoms[b])
+            if gh not in tfs:
+                tfs[gh] = self._tf(gh)
+            if ge not in tfs:
+                tfs[ge] = self._tf(ge)
+            self._res.clear()
+            phi = coal.distance(self.shapes[gh], tfs[gh], self.shapes[ge], tfs[ge], self._req, self._res)
+            if phi >= margin:
+                continue
+            p1 = np.array(self._res.getNearestPoint1())
+            p2 = np.array(self._res.getNearestPoint2())
+            nrm = np.array(self._res.normal)
+            nn = np.linalg.norm(nrm)
+            if nn < 1e-12:
+                dp = p2 - p1
+                nrm = dp / max(np.linalg.norm(dp), 1e-12)
+            else:
+                nrm = nrm / nn
+            phis.append(phi)
+            normals.append(nrm)
+            points.append(p1)
+            pairs.append((gh, ge))
+            kinds.append(self.env_kind[b])
+        self.timers["distances"] += time.perf_counter() - t0
+        k = len(phis)
+        jac = np.zeros((k, self.n))
+        if jacobians and k:
+            t1 = time.perf_counter()
+            for i in range(k):
+                J = self.point_jacobian(points[i], int(self.m.geom_bodyid[pairs[i][0]]))
+                jac[i] = -normals[i] @ J
+            self.timers["kinematics"] += time.perf_counter() - t1
+        return Contacts(
+            phi=np.array(phis, float), normal=np.array(normals, float).reshape(k, 3),
+            point=np.array(points, float).reshape(k, 3), jac=jac,
+            pairs=np.array(pairs, int).reshape(k, 2), kind=np.array(kinds, int),
+        )

@@ -1,0 +1,171 @@
+"""Costs and constraints of one SQP step as small objects (residual + Jacobian, mink-style), and
+the QP built from them separately from its solution.
+
+Each QP is in the step dq (q_new = q + dq):
+    min_dq  sum_tasks ||r + J dq||^2 + mu ||dq||^2
+    s.t.    lb <= dq <= ub          (joint limits, velocity bounds, trust region: all boxes)
+            G dq <= h               (linearised non-penetration)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import qpsolvers
+import scipy.sparse as sp
+
+from .mesh import InteractionMesh
+from .model import Contacts
+
+
+@dataclass
+class Linearization:
+    """What a task needs at the current iterate: q and the robot keypoints with their Jacobians."""
+
+    q: np.ndarray
+    keypoints: np.ndarray          # (K, 3)
+    keypoint_jac: np.ndarray       # (K, 3, n)
+
+
+class LaplacianTask:
+    """sum_i w_i ||L_i(source) - L_i(target(q))||^2 over all mesh vertices."""
+
+    def __init__(self, mesh: InteractionMesh, vertex_weights: np.ndarray):
+        self.mesh = mesh
+        self.sqrt_w = np.sqrt(np.asarray(vertex_weights, float))
+
+    def residual(self, lin: Linearization) -> np.ndarray:
+        return (self.sqrt_w[:, None] * self.mesh.residual(lin.keypoints)).ravel()
+
+    def jacobian(self, lin: Linearization) -> np.ndarray:
+        J = self.mesh.residual_jacobian(lin.keypoint_jac)
+        return (self.sqrt_w[:, None, None] * J).reshape(-1, J.shape[-1])
+
+    def energy(self, keypoints: np.ndarray) -> float:
+        """Unweighted Laplacian energy sum_i ||L_i(target) - L_i(source)||^2."""
+        return float(np.sum(self.mesh.residual(keypoints) ** 2))
+
+
+class KeypointTask:
+    """sum_k w_k ||p_k(q) - target_k||^2 (used by the IK initialisation)."""
+
+    def __init__(self, targets: np.ndarray, weights: np.ndarray):
+        self.targets = np.asarray(targets, float)
+        self.sqrt_w = np.sqrt(np.asarray(weights, float))
+
+    def residual(self, lin: Linearization) -> np.ndarray:
+        return (self.sqrt_w[:, None] * (lin.keypoints - self.targets)).ravel()
+
+    def jacobian(self, lin: Linearization) -> np.ndarray:
+        return (self.sqrt_w[:, None, None] * lin.keypoint_jac).reshape(-1, lin.keypoint_jac.shape[-1])
+
+
+class SmoothnessTask:
+    """lambda ||q - q_ref||^2 (q_ref = the previous frame's solution)."""
+
+    def __init__(self, q_ref: np.ndarray, weight: float | np.ndarray):
+        self.q_ref = np.asarray(q_ref, float)
+        self.sqrt_w = np.sqrt(np.broadcast_to(np.asarray(weight, float), self.q_ref.shape))
+
+    def residual(self, lin: Linearization) -> np.ndarray:
+        return self.sqrt_w * (lin.q - self.q_ref)
+
+    def jacobian(self, lin: Linearization) -> np.ndarray:
+        return np.diag(self.sqrt_w)
+
+
+class JointLimit:
+    """lower <= q + dq <= upper."""
+
+    def __init__(self, lower: np.ndarray, upper: np.ndarray):
+        self.lower, self.upper = lower, upper
+
+    def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.lower - q, self.upper - q
+
+
+class VelocityLimit:
+    """v_min dt <= q + dq - q_prev <= v_max dt."""
+
+    def __init__(self, q_prev: np.ndarray, v_max: np.ndarray, dt: float):
+        self.q_prev, self.step = q_prev, np.asarray(v_max, float) * dt
+
+    def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d = self.q_prev - q
+        return d - self.step, d + self.step
+
+
+class TrustRegion:
+    """|dq_i| <= radius_i."""
+
+    def __init__(self, radius: np.ndarray):
+        self.radius = np.asarray(radius, float)
+
+    def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return -self.radius, self.radius.copy()
+
+
+class NonPenetration:
+    """phi_j + dphi_j/dq dq >= clearance for every close pair: -jac dq <= phi - clearance."""
+
+    def __init__(self, contacts: Contacts, clearance: float = 0.0):
+        self.contacts, self.clearance = contacts, clearance
+
+    def inequalities(self) -> tuple[np.ndarray, np.ndarray]:
+        return -self.contacts.jac, self.contacts.phi - self.clearance
+
+
+@dataclass
+class QP:
+    P: sp.csc_matrix
+    c: np.ndarray
+    G: sp.csc_matrix | None
+    h: np.ndarray | None
+    lb: np.ndarray
+    ub: np.ndarray
+    cost0: float                   # sum ||r||^2 at dq = 0
+
+
+def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.0) -> QP:
+    """Stack task residuals/Jacobians into 0.5 dq^T P dq + c^T dq, intersect the box constraints
+    and stack the inequality rows."""
+    rs = [t.residual(lin) for t in tasks]
+    Js = [t.jacobian(lin) for t in tasks]
+    r, J = np.concatenate(rs), np.vstack(Js)
+    n = J.shape[1]
+    H = 2.0 * (J.T @ J)
+    H[np.diag_indices(n)] += 2.0 * damping
+    c = 2.0 * (J.T @ r)
+    lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+    for b in boxes:
+        lo, hi = b.bounds(lin.q)
+        lb, ub = np.maximum(lb, lo), np.minimum(ub, hi)
+    Gs, hs = [], []
+    for ineq in inequalities:
+        G, h = ineq.inequalities()
+        if len(h):
+            Gs.append(G)
+            hs.append(h)
+    G = sp.csc_matrix(np.vstack(Gs)) if Gs else None
+    h = np.concatenate(hs) if hs else None
+    return QP(sp.csc_matrix(H), c, G, h, lb, ub, float(r @ r))
+
+
+OSQP_SETTINGS = dict(eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polishing=False, verbose=False)
+
+
+def solve_qp(qp: QP, settings: dict | None = None) -> np.ndarray | None:
+    """Solve with OSQP through qpsolvers; None when the QP is infeasible or the solver fails.
+    Crossed boxes (lb > ub: the previous iterate violates a bound) count as infeasible."""
+    if np.any(qp.lb > qp.ub + 1e-12):
+        return None
+    kw = dict(OSQP_SETTINGS)
+    kw.update(settings or {})
+    try:
+        x = qpsolvers.solve_qp(qp.P, qp.c, qp.G, qp.h, lb=qp.lb, ub=qp.ub, solver="osqp", **kw)
+    except Exception:  # noqa: BLE001 - any solver failure is a failed QP, handled by the caller
+        return None
+    if x is None or not np.all(np.isfinite(x)):
+        return None
+    return np.clip(x, qp.lb, qp.ub)

@@ -1,0 +1,112 @@
+"""Generate skeleton_hand.xml: a robot built as the human hand skeleton (OpenPose keypoints).
+
+The palm body frame is the human wrist frame (`stages.common.keypoints.wrist_frame`: x towards the
+middle MCP, z the palmar normal), so `wrist_to_palm` is the identity. Every finger joint is a
+ball-like stack of three hinges (x, y, z), so any keypoint configuration with these bone lengths
+and this rigid palm is reachable exactly. 21 sites carry the OpenPose keypoint names.
+Run: python tests/assets/skeleton_hand/make_skeleton.py  (rewrites skeleton_hand.xml, hand.yaml).
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).parent
+# palm-fixed root of each finger chain in the wrist frame [m] and its bone lengths [m]
+FINGERS = {
+    "thumb": ((0.025, -0.028, -0.012), (0.040, 0.034, 0.030), (0.75, -0.65, -0.12)),
+    "index": ((0.090, -0.026, 0.0), (0.040, 0.025, 0.021), (1, 0, 0)),
+    "middle": ((0.095, 0.0, 0.0), (0.045, 0.028, 0.022), (1, 0, 0)),
+    "ring": ((0.088, 0.021, 0.0), (0.042, 0.026, 0.021), (1, 0, 0)),
+    "little": ((0.078, 0.040, 0.0), (0.033, 0.020, 0.018), (1, 0, 0)),
+}
+NAMES = {"thumb": ("thumb_cmc", "thumb_mcp", "thumb_ip", "thumb_tip")}
+for f in ("index", "middle", "ring", "little"):
+    NAMES[f] = (f"{f}_mcp", f"{f}_pip", f"{f}_dip", f"{f}_tip")
+RADIUS = 0.007
+BOX = (0.04, 0.03, 0.02)  # half sizes of the test object [m]
+RANGE = 1.6
+
+
+def quat_x_to(d):
+    d = np.asarray(d, float) / np.linalg.norm(d)
+    x = np.array([1.0, 0, 0])
+    axis = np.cross(x, d)
+    s, c = np.linalg.norm(axis), float(x @ d)
+    if s < 1e-12:
+        return (1.0, 0.0, 0.0, 0.0)
+    ang = np.arctan2(s, c)
+    a = axis / s * np.sin(ang / 2)
+    return (np.cos(ang / 2), *a)
+
+
+def fmt(v):
+    return " ".join(f"{x:.6g}" for x in v)
+
+
+def chain(finger, ind):
+    root, lengths, direction = FINGERS[finger]
+    names = NAMES[finger]
+    out, pad = [], "  " * ind
+    out.append(f'{pad}<body name="{finger}_1" pos="{fmt(root)}" quat="{fmt(quat_x_to(direction))}">')
+    depth = 0
+    for j, L in enumerate(lengths):
+        p = "  " * (ind + 1 + j)
+        if j > 0:
+            out.append(f'{"  " * (ind + j)}<body name="{finger}_{j + 1}" pos="{lengths[j - 1]:.6g} 0 0">')
+            depth += 1
+        for ax, a in zip("xyz", ("1 0 0", "0 1 0", "0 0 1")):
+            out.append(f'{p}<joint name="{finger}_{j + 1}_{ax}" axis="{a}" range="{-RANGE} {RANGE}"/>')
+        out.append(f'{p}<site name="{names[j]}" size="0.003"/>')
+        out.append(f'{p}<geom name="{finger}_{j + 1}_geom" type="capsule" fromto="0 0 0 {L:.6g} 0 0" size="{RADIUS}"/>')
+    out.append(f'{"  " * (ind + 1 + len(lengths) - 1)}<site name="{names[3]}" pos="{lengths[-1]:.6g} 0 0" size="0.003"/>')
+    for j in range(len(lengths) - 1, -1, -1):
+        out.append(f'{"  " * (ind + j)}</body>')
+    return out
+
+
+def joint_names():
+    return [f"{f}_{j}_{ax}" for f in FINGERS for j in (1, 2, 3) for ax in "xyz"]
+
+
+def main():
+    lines = ['<mujoco model="skeleton_hand">', '  <compiler angle="radian"/>',
+             '  <default><joint damping="0.1" armature="0.001"/><geom density="500"/></default>',
+             '  <worldbody>', '    <body name="palm">',
+             '      <site name="wrist" size="0.003"/>',
+             '      <geom name="palm_geom" type="box" pos="0.05 0.005 0" size="0.045 0.04 0.008"/>']
+    for f in FINGERS:
+        lines += chain(f, 3)
+    lines += ['    </body>', '  </worldbody>', '</mujoco>']
+    (HERE / "skeleton_hand.xml").write_text("\n".join(lines) + "\n")
+    # the analytic test's scene, laid out like stages/common/models/scene.py's: table top at z = 0,
+    # palm on a floating wrist (slides x y z then hinges x y z), the hand joints, then a box object
+    wrist = ['      <joint name="wrist_tx" type="slide" axis="1 0 0" range="-2 2"/>',
+             '      <joint name="wrist_ty" type="slide" axis="0 1 0" range="-2 2"/>',
+             '      <joint name="wrist_tz" type="slide" axis="0 0 1" range="-2 2"/>',
+             '      <joint name="wrist_rx" axis="1 0 0" range="-6.3 6.3"/>',
+             '      <joint name="wrist_ry" axis="0 1 0" range="-6.3 6.3"/>',
+             '      <joint name="wrist_rz" axis="0 0 1" range="-6.3 6.3"/>']
+    scene = lines[:4] + ['    <geom name="table" type="box" pos="0 0 -0.02" size="0.6 0.6 0.02"/>'] + lines[4:5] + wrist
+    scene += lines[5:-2] + ['    <body name="box" pos="0 0 0.02">', '      <freejoint name="object_free"/>',
+                            f'      <geom name="box_geom" type="box" size="{fmt(BOX)}"/>', '    </body>']
+    scene += lines[-2:]
+    (HERE / "scene_box.xml").write_text("\n".join(scene) + "\n")
+    js = joint_names()
+    y = ["# A robot built as the human skeleton: the analytic retargeting test (tests/test_retarget.py).",
+         "name: skeleton", "mjcf: skeleton_hand.xml", "palm_body: palm", "joints:"]
+    y += [f"  - {j}" for j in js]
+    y += ["actuators:"] + [f"  {j}: {{kp: 2.0, kd: 0.05, force_limit: 5.0}}" for j in js]
+    y += ["default_pose:"] + [f"  {j}: 0.0" for j in js]
+    y += ["keypoints:"]
+    kps = ["wrist"] + [n for f in FINGERS for n in NAMES[f]]
+    y += [f"  - {{human: {k}, site: {k}, weight: 1.0}}" for k in kps]
+    y += ["fingertip_sites: [thumb_tip, index_tip, middle_tip, ring_tip, little_tip]",
+          "collision_exclude: []",
+          "wrist_to_palm: {pos: [0.0, 0.0, 0.0], quat: [1.0, 0.0, 0.0, 0.0]}",
+          "object_scale: {scissors: 1.0, screwdriver: 1.0}"]
+    (HERE / "hand.yaml").write_text("\n".join(y) + "\n")
+
+
+if __name__ == "__main__":
+    main()
