@@ -83,7 +83,7 @@ def check_fields(
             if not np.all(d > 0):
                 i = int(np.argmax(~(d > 0)))
                 raise SchemaError(
-                    source, label, f"is not strictly increasing (index {i}: {arr[i]!r} -> {arr[i + 1]!r})"
+                    source, label, f"is not strictly increasing (index {i}: {arr[i].item()!r} -> {arr[i + 1].item()!r})"
                 )
     return dims
 

@@ -56,7 +56,7 @@ def check_timestamps(source: str | Path, field: str, t: np.ndarray) -> np.ndarra
     d = np.diff(t)
     if not np.all(d > 0):
         i = int(np.argmax(~(d > 0)))
-        raise InputError(source, field, f"is not strictly increasing (index {i}: {t[i]!r} -> {t[i + 1]!r})")
+        raise InputError(source, field, f"is not strictly increasing (index {i}: {t[i]:.9g} -> {t[i + 1]:.9g} s)")
     return t
 
 

@@ -1,0 +1,271 @@
+"""Bad input fails with one clear line (file, field, expectation), a non-zero exit, and writes nothing."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from ingest_helpers import arctic_sequence, save_arctic_npy, write_capture
+
+from stages.common.artifacts import MCAP_HEADER_RECORD, provenance
+from stages.common.demo import Demo, write_demo
+from stages.common.geometry import axis_angle_to_quat
+from stages.ingest.cli import main as ingest
+from stages.inspect.cli import main as inspect
+
+
+def fails(tmp_path, args, *expect, out_name="out.mcap"):
+    """Run regrind-ingest ARGS --out OUT; assert exit 2, one 'error:' line containing ``expect``, no output."""
+    out = tmp_path / out_name
+    r = CliRunner().invoke(ingest, [str(a) for a in args] + ["--out", str(out)])
+    assert r.exit_code == 2, r.output
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    for e in expect:
+        assert e in lines[0], f"{e!r} not in {lines[0]!r}"
+    assert not out.exists()
+    assert not list(tmp_path.glob(f".{out_name}.*")), "temporary file left behind"
+    return lines[0]
+
+
+# -------------------------------------------------------------------------------- capture folders
+
+
+@pytest.fixture
+def cap(tmp_path):
+    write_capture(tmp_path / "cap", frames=8, cameras=3)
+    return tmp_path / "cap"
+
+
+def _edit_jsonl(path, fn):
+    recs = [json.loads(line) for line in path.read_text().splitlines()]
+    fn(recs)
+    path.write_text("".join(json.dumps(r) + "\n" for r in recs))
+
+
+def test_camera_ids_differ_between_calibration_and_detections(tmp_path):
+    write_capture(tmp_path / "cap", frames=8, cameras=3, det_ids=["cam0", "cam1", "camX"])
+    line = fails(tmp_path, ["capture", tmp_path / "cap"], "capture.json", "data.detections",
+                 "['cam0', 'cam1', 'camX']", "['cam0', 'cam1', 'cam2']")
+    assert "must match" in line
+
+
+def test_nan_timestamp_in_detections(tmp_path, cap):
+    _edit_jsonl(cap / "detections" / "cam1.jsonl", lambda r: r[3].update(timestamp=float("nan")))
+    fails(tmp_path, ["capture", cap], "cam1.jsonl", "line 4: timestamp", "finite")
+
+
+def test_non_monotonic_timestamps_in_detections(tmp_path, cap):
+    def swap(r):
+        r[2]["timestamp"], r[3]["timestamp"] = r[3]["timestamp"], r[2]["timestamp"]
+    _edit_jsonl(cap / "detections" / "cam0.jsonl", swap)
+    fails(tmp_path, ["capture", cap], "cam0.jsonl", "timestamp", "not strictly increasing")
+
+
+def test_unsynchronised_cameras(tmp_path, cap):
+    _edit_jsonl(cap / "detections" / "cam2.jsonl", lambda r: [x.update(timestamp=x["timestamp"] + 0.02) for x in r])
+    fails(tmp_path, ["capture", cap], "cam2.jsonl", "not synchronised")
+
+
+def test_detection_with_wrong_shape(tmp_path, cap):
+    def cut(r):
+        k = next(i for i, x in enumerate(r) if x["keypoints"] is not None)
+        r[k]["keypoints"] = r[k]["keypoints"][:20]
+    _edit_jsonl(cap / "detections" / "cam0.jsonl", cut)
+    fails(tmp_path, ["capture", cap], "cam0.jsonl", "keypoints", "shape (20, 3)", "expected (21, 3)")
+
+
+def test_confidence_outside_unit_interval(tmp_path, cap):
+    def bad(r):
+        k = next(i for i, x in enumerate(r) if x["keypoints"] is not None)
+        r[k]["keypoints"][3][2] = 7.0
+    _edit_jsonl(cap / "detections" / "cam0.jsonl", bad)
+    fails(tmp_path, ["capture", cap], "cam0.jsonl", "confidence", "[0, 1]")
+
+
+def _edit_mocap(cap, fn):
+    lines = (cap / "mocap.csv").read_text().splitlines()
+    fn(lines)
+    (cap / "mocap.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_mocap_millimetres_labelled_as_metres(tmp_path, cap):
+    _edit_mocap(cap, lambda ls: ls.__setitem__(0, ls[0].replace("Length Units,Millimeters", "Length Units,Meters")))
+    fails(tmp_path, ["capture", cap], "mocap.csv", "scissors Position", "Length Units,Meters", "millimetres")
+
+
+def test_mocap_non_monotonic_and_nan_time(tmp_path, cap):
+    def swap(ls):
+        a, b = ls[10].split(","), ls[11].split(",")
+        a[1], b[1] = b[1], a[1]
+        ls[10], ls[11] = ",".join(a), ",".join(b)
+    _edit_mocap(cap, swap)
+    fails(tmp_path, ["capture", cap], "mocap.csv", "Time (Seconds)", "not strictly increasing")
+    _edit_mocap(cap, swap)
+    _edit_mocap(cap, lambda ls: ls.__setitem__(12, ",".join(["5", "nan"] + ls[12].split(",")[2:])))
+    fails(tmp_path, ["capture", cap], "mocap.csv", "Time (Seconds)", "NaN")
+
+
+def test_mocap_euler_export_and_missing_column(tmp_path, cap):
+    original = (cap / "mocap.csv").read_text()
+    _edit_mocap(cap, lambda ls: ls.__setitem__(0, ls[0].replace("Rotation Type,Quaternion", "Rotation Type,XYZ")))
+    fails(tmp_path, ["capture", cap], "mocap.csv", "Rotation Type", "Quaternion")
+    (cap / "mocap.csv").write_text(original)
+    _edit_mocap(cap, lambda ls: ls.__setitem__(6, ls[6].replace("Time (Seconds),X,Y,Z,W", "Time (Seconds),X,Y,Z,Q")))
+    fails(tmp_path, ["capture", cap], "mocap.csv", "scissors Rotation W", "missing")
+
+
+def test_mocap_does_not_cover_the_camera_frames(tmp_path):
+    write_capture(tmp_path / "cap", frames=8, cameras=2, mocap_offset=0.0)
+    fails(tmp_path, ["capture", tmp_path / "cap"], "mocap.csv", "mocap_time_offset_s", "camera frames span")
+
+
+def test_calibration_in_millimetres_and_bad_rotation(tmp_path, cap):
+    calib = json.loads((cap / "calibration.json").read_text())
+    good = json.dumps(calib)
+    calib["cameras"][1]["t"] = [v * 1000 for v in calib["cameras"][1]["t"]]
+    (cap / "calibration.json").write_text(json.dumps(calib))
+    fails(tmp_path, ["capture", cap], "calibration.json", "cameras[1].t", "millimetres")
+    calib = json.loads(good)
+    calib["cameras"][0]["R"][0][0] *= 2
+    (cap / "calibration.json").write_text(json.dumps(calib))
+    fails(tmp_path, ["capture", cap], "calibration.json", "cameras[0].R", "rotation")
+
+
+def test_unknown_manifest_version_and_missing_files(tmp_path, cap):
+    doc = json.loads((cap / "capture.json").read_text())
+    doc["schema"]["version"] = "9.0.0"
+    (cap / "capture.json").write_text(json.dumps(doc))
+    fails(tmp_path, ["capture", cap], "capture.json", "schema.version", "unknown major version")
+    doc["schema"]["version"] = "1.0.0"
+    del doc["data"]["mocap"]
+    (cap / "capture.json").write_text(json.dumps(doc))
+    fails(tmp_path, ["capture", cap], "capture.json", "mocap")
+    doc["data"]["mocap"] = "mocap.csv"
+    (cap / "capture.json").write_text(json.dumps(doc))
+    (cap / "detections" / "cam2.jsonl").unlink()
+    fails(tmp_path, ["capture", cap], "cam2.jsonl", "does not exist")
+    fails(tmp_path, ["capture", tmp_path / "nowhere"], "nowhere", "not a capture folder")
+
+
+# -------------------------------------------------------------------------------- ARCTIC and HDF5
+
+
+def test_arctic_translation_already_in_metres(tmp_path):
+    seq, _ = arctic_sequence(T=10)
+    seq["params"]["obj_trans"] = seq["params"]["obj_trans"] / 1000.0
+    src = save_arctic_npy(tmp_path / "seq.npy", seq)
+    fails(tmp_path, ["arctic", src], "seq.npy", "params/obj_trans", "expected millimetres", "look like metres")
+
+
+def test_arctic_wrong_shape_missing_key_and_nan(tmp_path):
+    seq, _ = arctic_sequence(T=10)
+    bad = dict(seq, world_coord={"joints.right": seq["world_coord"]["joints.right"][:, :20]})
+    fails(tmp_path, ["arctic", save_arctic_npy(tmp_path / "a.npy", bad)], "a.npy", "world_coord/joints.right",
+          "shape (10, 20, 3)", "expected (T, 21, 3)")
+    bad = dict(seq, params={k: v for k, v in seq["params"].items() if k != "obj_rot"})
+    fails(tmp_path, ["arctic", save_arctic_npy(tmp_path / "b.npy", bad)], "b.npy", "params/obj_rot", "missing")
+    bad = dict(seq, params=dict(seq["params"], obj_arti=seq["params"]["obj_arti"][:7]))
+    fails(tmp_path, ["arctic", save_arctic_npy(tmp_path / "c.npy", bad)], "c.npy", "params/obj_arti", "other fields have 10")
+    rot = seq["params"]["obj_rot"].copy()
+    rot[4, 1] = np.nan
+    bad = dict(seq, params=dict(seq["params"], obj_rot=rot))
+    fails(tmp_path, ["arctic", save_arctic_npy(tmp_path / "d.npy", bad)], "d.npy", "params/obj_rot", "NaN")
+    (tmp_path / "e.npy").write_bytes(b"not numpy")
+    fails(tmp_path, ["arctic", tmp_path / "e.npy"], "e.npy", "not a readable")
+    fails(tmp_path, ["arctic", tmp_path / "missing.npy"], "missing.npy", "does not exist")
+
+
+def _h5(path, T=10, **override):
+    from stages.common.keypoints import MANO_TO_OPENPOSE  # noqa: F401  (layout documented there)
+
+    s = np.arange(T) / 30.0
+    qpos = np.zeros((T, 30))
+    qpos[:, 0:3] = 0.1
+    qpos[:, 3:7] = axis_angle_to_quat(np.stack([0 * s, 0 * s, s], -1))
+    data = {"mano_joint_coord": 0.2 + 0.01 * np.ones((T, 21, 3)), "qpos": qpos}
+    data.update(override)
+    with h5py.File(path, "w") as f:
+        for k, v in data.items():
+            if v is not None:
+                f.create_dataset(k, data=v)
+    return path
+
+
+def test_hdf5_bad_inputs(tmp_path):
+    T = 10
+    fails(tmp_path, ["hdf5", _h5(tmp_path / "a.h5", qpos=np.zeros((T, 29)))], "a.h5", "qpos", "expected (T, 30)")
+    fails(tmp_path, ["hdf5", _h5(tmp_path / "b.h5", qpos=None)], "b.h5", "/qpos", "missing")
+    q = np.zeros((T, 30))
+    q[:, 3] = 1
+    q[:, 0:3] = 250.0     # millimetres in a metres field
+    fails(tmp_path, ["hdf5", _h5(tmp_path / "c.h5", qpos=q)], "c.h5", "object position", "millimetres")
+    q[:, 0:3] = 0.1
+    q[:, 3] = 0.5         # not a unit quaternion
+    fails(tmp_path, ["hdf5", _h5(tmp_path / "d.h5", qpos=q)], "d.h5", "quaternion", "unit")
+    bad_t = np.arange(T) / 30.0
+    bad_t[5] = bad_t[4]
+    fails(tmp_path, ["hdf5", _h5(tmp_path / "e.h5", timestamps=bad_t)], "e.h5", "timestamps", "not strictly increasing")
+    fails(tmp_path, ["hdf5", _h5(tmp_path / "f.h5"), "--source-rate", "0"], "f.h5", "--source-rate", "positive")
+    fails(tmp_path, ["hdf5", _h5(tmp_path / "g.h5", mano_joint_coord=np.full((T, 21, 3), 200.0))], "g.h5",
+          "mano_joint_coord", "millimetres")
+
+
+# -------------------------------------------------------------------------------- input demos
+
+
+def _demo(T=10):
+    t = np.arange(T) / 30.0
+    return Demo(t=t, object_pos=np.zeros((T, 3)), object_quat=np.tile([1.0, 0, 0, 0], (T, 1)), rate_hz=30.0,
+                source="synth", hand_keypoints=np.full((T, 21, 3), 0.1))
+
+
+def test_truncated_input_mcap(tmp_path):
+    p = write_demo(tmp_path / "in.mcap", _demo(), provenance("test"))
+    data = p.read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
+    fails(tmp_path, ["demo", tmp_path / "cut.mcap"], "cut.mcap", "truncated")
+
+
+def test_unknown_schema_version_of_input_demo(tmp_path):
+    from mcap.writer import Writer
+
+    header = {"schema": {"name": "demo", "version": "2.0.0"}, "provenance": provenance("test"), "meta": {}}
+    with open(tmp_path / "v2.mcap", "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata(MCAP_HEADER_RECORD, {"json": json.dumps(header)})
+        w.finish()
+    fails(tmp_path, ["demo", tmp_path / "v2.mcap"], "v2.mcap", "schema.version", "unknown major version")
+
+
+def test_output_must_be_mcap(tmp_path):
+    p = write_demo(tmp_path / "in.mcap", _demo(), provenance("test"))
+    fails(tmp_path, ["demo", p], "out.npz", ".mcap", out_name="out.npz")
+
+
+def test_existing_output_kept_unless_force(tmp_path):
+    seq, _ = arctic_sequence(T=10)
+    src = save_arctic_npy(tmp_path / "seq.npy", seq)
+    out = tmp_path / "demo.mcap"
+    out.write_bytes(b"precious")
+    r = CliRunner().invoke(ingest, ["arctic", str(src), "--out", str(out)])
+    assert r.exit_code == 2 and "--force" in r.stderr and out.read_bytes() == b"precious"
+    # a failing run with --force keeps the old file too
+    bad = dict(seq, params={k: v for k, v in seq["params"].items() if k != "obj_trans"})
+    r = CliRunner().invoke(ingest, ["arctic", str(save_arctic_npy(tmp_path / "bad.npy", bad)), "--out", str(out), "--force"])
+    assert r.exit_code == 2 and out.read_bytes() == b"precious"
+    r = CliRunner().invoke(ingest, ["arctic", str(src), "--out", str(out), "--force"])
+    assert r.exit_code == 0 and out.read_bytes() != b"precious"
+
+
+def test_inspect_rejects_what_ingest_rejects(tmp_path):
+    p = write_demo(tmp_path / "in.mcap", _demo(), provenance("test"))
+    data = p.read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
+    r = CliRunner().invoke(inspect, [str(tmp_path / "cut.mcap"), "--validate"])
+    assert r.exit_code != 0 and "truncated" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    write_capture(tmp_path / "cap", frames=6, cameras=2, det_ids=["cam0", "camZ"])
+    r = CliRunner().invoke(inspect, [str(tmp_path / "cap"), "--validate"])
+    assert r.exit_code == 1 and "camZ" in r.stderr
