@@ -154,7 +154,9 @@ def write_npz(path: str | Path, kind: str, arrays: Mapping[str, Any], prov: dict
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for name, arr in [(HEADER_KEY, np.array(json.dumps(header, sort_keys=True)))] + sorted(arrays.items()):
                 buf = io.BytesIO()
-                np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
+                # (np.ascontiguousarray would turn 0-d arrays such as the header into shape (1,))
+                arr = arr if arr.flags.c_contiguous else np.ascontiguousarray(arr)
+                np.lib.format.write_array(buf, arr, allow_pickle=False)
                 info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
                 info.compress_type = zipfile.ZIP_DEFLATED
                 zf.writestr(info, buf.getvalue())
@@ -171,10 +173,24 @@ def read_npz(path: str | Path, kind: str | None = None) -> Artifact:
         raise InputError(path, None, f"is not a readable NPZ file ({type(e).__name__}: {e})") from None
     if HEADER_KEY not in arrays:
         raise SchemaError(path, HEADER_KEY, "is missing: not a regrind artifact")
-    header = json.loads(str(arrays.pop(HEADER_KEY)))
+    header = parse_npz_header(path, arrays.pop(HEADER_KEY))
     schema = _schema_for(path, header, kind)
     _validate_npz(str(path), schema, header, arrays)
     return Artifact(path, header, arrays)
+
+
+def parse_npz_header(path: str | Path, arr: np.ndarray) -> dict:
+    """The JSON header of an NPZ artifact (a 0-d string array; files written before this was fixed hold it as shape (1,))."""
+    arr = np.asarray(arr)
+    try:
+        if arr.dtype.kind != "U" or arr.size != 1:
+            raise ValueError(f"a {arr.dtype} array of shape {arr.shape}")
+        header = json.loads(str(arr.reshape(-1)[0]))
+    except (ValueError, json.JSONDecodeError) as e:
+        raise SchemaError(path, HEADER_KEY, f"is not a JSON header string ({e})") from None
+    if not isinstance(header, dict):
+        raise SchemaError(path, HEADER_KEY, "is not a JSON object")
+    return header
 
 
 def _validate_npz(source: str, schema: dict, header: dict, arrays: Mapping[str, np.ndarray]) -> None:

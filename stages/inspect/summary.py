@@ -16,7 +16,7 @@ import numpy as np
 
 import schemas
 
-from ..common.artifacts import HEADER_KEY, MCAP_HEADER_RECORD, read_artifact, sha256_of
+from ..common.artifacts import HEADER_KEY, MCAP_HEADER_RECORD, parse_npz_header, read_artifact, sha256_of
 from ..common.errors import InputError, RegrindError
 
 
@@ -119,7 +119,7 @@ def summarize(path: str | Path) -> dict:
                 arrays = {k: z[k] for k in z.files}
         except Exception as e:
             raise InputError(path, None, f"is not a readable NPZ file ({type(e).__name__}: {e})") from None
-        header = json.loads(str(arrays.pop(HEADER_KEY))) if HEADER_KEY in arrays else {}
+        header = parse_npz_header(path, arrays.pop(HEADER_KEY)) if HEADER_KEY in arrays else {}
         schema = _schema(header.get("schema", {}).get("name"))
         specs = schema.get("arrays", {})
         for n in sorted(arrays):
