@@ -143,7 +143,7 @@ def test_hdf5_source_rate_timestamps_and_openpose_order(tmp_path):
     run(ingest, "hdf5", tmp_path / "b.h5", "--out", tmp_path / "b.mcap", "--joint-order", "openpose")
     d = read_demo(tmp_path / "b.mcap")
     assert d.rate_hz == 25.0
-    np.testing.assert_allclose(d.t, np.arange(20) / 25.0, atol=1e-9)
+    np.testing.assert_allclose(d.t, 5.0 + np.arange(20) / 25.0, atol=1e-9)
     np.testing.assert_allclose(d.hand_keypoints[:, MANO_TO_OPENPOSE], kp_op, atol=1e-12)
 
 

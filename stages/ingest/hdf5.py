@@ -6,7 +6,7 @@ Datasets (at the file root, or inside one group given by ``group``):
   in MANO joint order and converted to OpenPose (``joint_order="openpose"`` keeps them as they are).
 - ``qpos`` (T, 30): object position 0:3 [m], object quaternion wxyz 3:7, object joint 7 [rad],
   wrist position 8:11 [m], wrist xyz-Euler 11:14 [rad], finger joints 14: [rad].
-- optional ``timestamps`` / ``t`` (T,) s. Otherwise the rate comes from an attribute of the file,
+- optional ``timestamps`` / ``t`` (T,) s, kept as recorded. Otherwise the rate comes from an attribute of the file,
   the group or a dataset (``rate_hz``, ``fps``, ``frame_rate``, ``sample_rate``, ``hz``), else from
   ``source_rate`` (30 Hz).
 
@@ -99,7 +99,6 @@ def load_hdf5(path: str | Path, source_rate: float = 30.0, group: str | None = N
     if t is not None:
         rate = float(np.round(1.0 / np.median(np.diff(t)), 6))
         rate_from = t_name
-        t = t - t[0]
     else:
         rate = rate_attr if rate_attr is not None else float(source_rate)
         rate_from = "attribute" if rate_attr is not None else "--source-rate"
