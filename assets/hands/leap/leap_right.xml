@@ -62,118 +62,118 @@
   </default>
   <worldbody>
     <body name="palm" childclass="leap">
-      <inertial pos="-0.0443993838 -0.043126816 -0.0113971085" quat="0.600160093 0.369137929 -0.60398259 0.372491723" mass="0.237" diaginertia="0.000424843682 0.000322464474 0.000178165432"/>
+      <inertial pos="-0.0443994 -0.0431268 -0.0113971" quat="0.60016 0.369138 -0.603983 0.372492" mass="0.237" diaginertia="0.000424844 0.000322464 0.000178165"/>
       <geom name="palm_mcp_row" class="col" type="box" size="0.011 0.058 0.017" pos="-0.009 -0.037 -0.011" quat="1 0 0 0"/>
       <geom class="visual" type="box" size="0.011 0.058 0.017" pos="-0.009 -0.037 -0.011" quat="1 0 0 0"/>
       <geom name="palm_plate" class="col" type="box" size="0.019 0.06 0.023" pos="-0.039 -0.035 -0.0115" quat="1 0 0 0"/>
       <geom class="visual" type="box" size="0.019 0.06 0.023" pos="-0.039 -0.035 -0.0115" quat="1 0 0 0"/>
       <geom name="palm_heel" class="col" type="box" size="0.02 0.034 0.023" pos="-0.078 -0.061 -0.0115" quat="1 0 0 0"/>
       <geom class="visual" type="box" size="0.02 0.034 0.023" pos="-0.078 -0.061 -0.0115" quat="1 0 0 0"/>
-      <site name="kp_wrist" class="keypoint" pos="-0.1021 -0.03779224 -0.0195"/>
-      <body name="if_bs" pos="-0.00709525 0.02305776 -0.0187224" quat="0.5 0.5 0.5 -0.5">
+      <site name="kp_wrist" class="keypoint" pos="-0.1021 -0.0377922 -0.0195"/>
+      <body name="if_bs" pos="-0.00709525 0.0230578 -0.0187224" quat="0.5 0.5 0.5 -0.5">
         <joint name="if_mcp" class="mcp"/>
-        <inertial pos="-2.24e-05 0.01809525 0.0154" quat="0.5 -0.5 -0.5 0.5" mass="0.044" diaginertia="3.94533333e-06 1.70133333e-06 2.71333333e-06"/>
-        <geom name="if_bs_plate" class="col" type="box" size="0.004 0.013 0.01" pos="-2.24e-05 0.01809525 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
-        <geom class="visual" type="box" size="0.004 0.013 0.01" pos="-2.24e-05 0.01809525 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
+        <inertial pos="-2.24e-05 0.0180952 0.0154" quat="0.5 -0.5 -0.5 0.5" mass="0.044" diaginertia="3.94533e-06 1.70133e-06 2.71333e-06"/>
+        <geom name="if_bs_plate" class="col" type="box" size="0.004 0.013 0.01" pos="-2.24e-05 0.0180952 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
+        <geom class="visual" type="box" size="0.004 0.013 0.01" pos="-2.24e-05 0.0180952 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
         <site name="kp_index_mcp" class="keypoint" pos="0 0 0.0154"/>
         <body name="if_px" pos="-0.0122 0.0381 0.0145" quat="0.5 -0.5 -0.5 0.5">
           <joint name="if_rot" class="rot"/>
-          <inertial pos="0.00749525 -0.0009 -0.0109776" quat="0.707106781 0 -0.707106781 0" mass="0.032" diaginertia="3.31085647e-06 3.31085647e-06 1.88697412e-06"/>
-          <geom name="if_px_motor" class="col" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.0109776 0.01399525 -0.0009 -0.0109776"/>
-          <geom class="visual" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.0109776 0.01399525 -0.0009 -0.0109776"/>
+          <inertial pos="0.00749522 -0.0009 -0.0109776" quat="0.707107 0 -0.707107 0" mass="0.032" diaginertia="3.31085e-06 3.31085e-06 1.88697e-06"/>
+          <geom name="if_px_motor" class="col" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.0109776 0.0139952 -0.0009 -0.0109776"/>
+          <geom class="visual" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.0109776 0.0139952 -0.0009 -0.0109776"/>
           <body name="if_md" pos="0.015 0.0143 -0.013" quat="0.5 0.5 -0.5 0.5">
             <joint name="if_pip" class="pip"/>
-            <inertial pos="0.0055224 -0.02499525 0.0152" quat="0.707106781 -0.707106781 0 0" mass="0.037" diaginertia="5.95985614e-06 5.95985614e-06 2.43966316e-06"/>
-            <geom name="if_md_link" class="col" type="capsule" size="0.012" fromto="0.0055224 -0.01399525 0.0152 0.0055224 -0.03599525 0.0152"/>
-            <geom class="visual" type="capsule" size="0.012" fromto="0.0055224 -0.01399525 0.0152 0.0055224 -0.03599525 0.0152"/>
+            <inertial pos="0.0055224 -0.0249953 0.0152" quat="0.707107 -0.707107 0 0" mass="0.037" diaginertia="5.95988e-06 5.95988e-06 2.43966e-06"/>
+            <geom name="if_md_link" class="col" type="capsule" size="0.012" fromto="0.0055224 -0.0139952 0.0152 0.0055224 -0.0359953 0.0152"/>
+            <geom class="visual" type="capsule" size="0.012" fromto="0.0055224 -0.0139952 0.0152 0.0055224 -0.0359953 0.0152"/>
             <site name="kp_index_pip" class="keypoint" pos="0 0 0.0152"/>
             <body name="if_ds" pos="0 -0.0361 0.0002" quat="1 0 0 0">
               <joint name="if_dip" class="dip"/>
-              <inertial pos="2.24e-05 -0.02689525 0.015" quat="0.707106781 -0.707106781 0 0" mass="0.016" diaginertia="2.20702545e-06 2.20702545e-06 6.72116364e-07"/>
-              <geom name="if_ds_tip" class="tip" type="capsule" size="0.0095" fromto="2.24e-05 -0.01489525 0.015 2.24e-05 -0.03889525 0.015"/>
-              <geom class="visual" type="capsule" size="0.0095" fromto="2.24e-05 -0.01489525 0.015 2.24e-05 -0.03889525 0.015"/>
+              <inertial pos="2.24e-05 -0.0268952 0.015" quat="0.707107 -0.707107 0 0" mass="0.016" diaginertia="2.20703e-06 2.20703e-06 6.72116e-07"/>
+              <geom name="if_ds_tip" class="tip" type="capsule" size="0.0095" fromto="2.24e-05 -0.0148952 0.015 2.24e-05 -0.0388952 0.015"/>
+              <geom class="visual" type="capsule" size="0.0095" fromto="2.24e-05 -0.0148952 0.015 2.24e-05 -0.0388952 0.015"/>
               <site name="kp_index_dip" class="keypoint" pos="0 0 0.015"/>
               <site name="if_tip" class="fingertip" pos="0 -0.048 0.015"/>
             </body>
           </body>
         </body>
       </body>
-      <body name="mf_bs" pos="-0.00709525 -0.02239224 -0.0187224" quat="0.5 0.5 0.5 -0.5">
+      <body name="mf_bs" pos="-0.00709525 -0.0223922 -0.0187224" quat="0.5 0.5 0.5 -0.5">
         <joint name="mf_mcp" class="mcp"/>
-        <inertial pos="-2.24e-05 0.01809525 0.0154" quat="0.5 -0.5 -0.5 0.5" mass="0.044" diaginertia="3.94533333e-06 1.70133333e-06 2.71333333e-06"/>
-        <geom name="mf_bs_plate" class="col" type="box" size="0.004 0.013 0.01" pos="-2.24e-05 0.01809525 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
-        <geom class="visual" type="box" size="0.004 0.013 0.01" pos="-2.24e-05 0.01809525 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
+        <inertial pos="-2.24e-05 0.0180952 0.0154" quat="0.5 -0.5 -0.5 0.5" mass="0.044" diaginertia="3.94533e-06 1.70133e-06 2.71333e-06"/>
+        <geom name="mf_bs_plate" class="col" type="box" size="0.004 0.013 0.01" pos="-2.24e-05 0.0180952 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
+        <geom class="visual" type="box" size="0.004 0.013 0.01" pos="-2.24e-05 0.0180952 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
         <site name="kp_middle_mcp" class="keypoint" pos="0 0 0.0154"/>
         <body name="mf_px" pos="-0.0122 0.0381 0.0145" quat="0.5 -0.5 -0.5 0.5">
           <joint name="mf_rot" class="rot"/>
-          <inertial pos="0.00749525 -0.0009 -0.0109776" quat="0.707106781 0 -0.707106781 0" mass="0.032" diaginertia="3.31085647e-06 3.31085647e-06 1.88697412e-06"/>
-          <geom name="mf_px_motor" class="col" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.0109776 0.01399525 -0.0009 -0.0109776"/>
-          <geom class="visual" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.0109776 0.01399525 -0.0009 -0.0109776"/>
+          <inertial pos="0.00749522 -0.0009 -0.0109776" quat="0.707107 0 -0.707107 0" mass="0.032" diaginertia="3.31085e-06 3.31085e-06 1.88697e-06"/>
+          <geom name="mf_px_motor" class="col" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.0109776 0.0139952 -0.0009 -0.0109776"/>
+          <geom class="visual" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.0109776 0.0139952 -0.0009 -0.0109776"/>
           <body name="mf_md" pos="0.015 0.0143 -0.013" quat="0.5 0.5 -0.5 0.5">
             <joint name="mf_pip" class="pip"/>
-            <inertial pos="0.0055224 -0.02499525 0.0152" quat="0.707106781 -0.707106781 0 0" mass="0.037" diaginertia="5.95985614e-06 5.95985614e-06 2.43966316e-06"/>
-            <geom name="mf_md_link" class="col" type="capsule" size="0.012" fromto="0.0055224 -0.01399525 0.0152 0.0055224 -0.03599525 0.0152"/>
-            <geom class="visual" type="capsule" size="0.012" fromto="0.0055224 -0.01399525 0.0152 0.0055224 -0.03599525 0.0152"/>
+            <inertial pos="0.0055224 -0.0249953 0.0152" quat="0.707107 -0.707107 0 0" mass="0.037" diaginertia="5.95988e-06 5.95988e-06 2.43966e-06"/>
+            <geom name="mf_md_link" class="col" type="capsule" size="0.012" fromto="0.0055224 -0.0139952 0.0152 0.0055224 -0.0359953 0.0152"/>
+            <geom class="visual" type="capsule" size="0.012" fromto="0.0055224 -0.0139952 0.0152 0.0055224 -0.0359953 0.0152"/>
             <site name="kp_middle_pip" class="keypoint" pos="0 0 0.0152"/>
             <body name="mf_ds" pos="0 -0.0361 0.0002" quat="1 0 0 0">
               <joint name="mf_dip" class="dip"/>
-              <inertial pos="2.24e-05 -0.02689525 0.015" quat="0.707106781 -0.707106781 0 0" mass="0.016" diaginertia="2.20702545e-06 2.20702545e-06 6.72116364e-07"/>
-              <geom name="mf_ds_tip" class="tip" type="capsule" size="0.0095" fromto="2.24e-05 -0.01489525 0.015 2.24e-05 -0.03889525 0.015"/>
-              <geom class="visual" type="capsule" size="0.0095" fromto="2.24e-05 -0.01489525 0.015 2.24e-05 -0.03889525 0.015"/>
+              <inertial pos="2.24e-05 -0.0268952 0.015" quat="0.707107 -0.707107 0 0" mass="0.016" diaginertia="2.20703e-06 2.20703e-06 6.72116e-07"/>
+              <geom name="mf_ds_tip" class="tip" type="capsule" size="0.0095" fromto="2.24e-05 -0.0148952 0.015 2.24e-05 -0.0388952 0.015"/>
+              <geom class="visual" type="capsule" size="0.0095" fromto="2.24e-05 -0.0148952 0.015 2.24e-05 -0.0388952 0.015"/>
               <site name="kp_middle_dip" class="keypoint" pos="0 0 0.015"/>
               <site name="mf_tip" class="fingertip" pos="0 -0.048 0.015"/>
             </body>
           </body>
         </body>
       </body>
-      <body name="rf_bs" pos="-0.00709525 -0.06784224 -0.01872241" quat="0.5 0.5 0.5 -0.5">
+      <body name="rf_bs" pos="-0.00709525 -0.0678422 -0.0187224" quat="0.5 0.5 0.5 -0.5">
         <joint name="rf_mcp" class="mcp"/>
-        <inertial pos="-2.241e-05 0.01809525 0.0154" quat="0.5 -0.5 -0.5 0.5" mass="0.044" diaginertia="3.94533333e-06 1.70133333e-06 2.71333333e-06"/>
-        <geom name="rf_bs_plate" class="col" type="box" size="0.004 0.013 0.01" pos="-2.241e-05 0.01809525 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
-        <geom class="visual" type="box" size="0.004 0.013 0.01" pos="-2.241e-05 0.01809525 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
+        <inertial pos="-2.241e-05 0.0180952 0.0154" quat="0.5 -0.5 -0.5 0.5" mass="0.044" diaginertia="3.94533e-06 1.70133e-06 2.71333e-06"/>
+        <geom name="rf_bs_plate" class="col" type="box" size="0.004 0.013 0.01" pos="-2.241e-05 0.0180952 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
+        <geom class="visual" type="box" size="0.004 0.013 0.01" pos="-2.241e-05 0.0180952 0.0154" quat="0.5 -0.5 -0.5 0.5"/>
         <site name="kp_ring_mcp" class="keypoint" pos="0 0 0.0154"/>
         <body name="rf_px" pos="-0.0122 0.0381 0.0145" quat="0.5 -0.5 -0.5 0.5">
           <joint name="rf_rot" class="rot"/>
-          <inertial pos="0.00749525 -0.0009 -0.01097759" quat="0.707106781 0 -0.707106781 0" mass="0.032" diaginertia="3.31085647e-06 3.31085647e-06 1.88697412e-06"/>
-          <geom name="rf_px_motor" class="col" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.01097759 0.01399525 -0.0009 -0.01097759"/>
-          <geom class="visual" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.01097759 0.01399525 -0.0009 -0.01097759"/>
+          <inertial pos="0.00749522 -0.0009 -0.0109776" quat="0.707107 0 -0.707107 0" mass="0.032" diaginertia="3.31085e-06 3.31085e-06 1.88697e-06"/>
+          <geom name="rf_px_motor" class="col" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.0109776 0.0139952 -0.0009 -0.0109776"/>
+          <geom class="visual" type="capsule" size="0.0115" fromto="0.00099525 -0.0009 -0.0109776 0.0139952 -0.0009 -0.0109776"/>
           <body name="rf_md" pos="0.015 0.0143 -0.013" quat="0.5 0.5 -0.5 0.5">
             <joint name="rf_pip" class="pip"/>
-            <inertial pos="0.00552241 -0.02499525 0.0152" quat="0.707106781 -0.707106781 0 0" mass="0.037" diaginertia="5.95985614e-06 5.95985614e-06 2.43966316e-06"/>
-            <geom name="rf_md_link" class="col" type="capsule" size="0.012" fromto="0.00552241 -0.01399525 0.0152 0.00552241 -0.03599525 0.0152"/>
-            <geom class="visual" type="capsule" size="0.012" fromto="0.00552241 -0.01399525 0.0152 0.00552241 -0.03599525 0.0152"/>
+            <inertial pos="0.00552241 -0.0249953 0.0152" quat="0.707107 -0.707107 0 0" mass="0.037" diaginertia="5.95988e-06 5.95988e-06 2.43966e-06"/>
+            <geom name="rf_md_link" class="col" type="capsule" size="0.012" fromto="0.00552241 -0.0139952 0.0152 0.00552241 -0.0359953 0.0152"/>
+            <geom class="visual" type="capsule" size="0.012" fromto="0.00552241 -0.0139952 0.0152 0.00552241 -0.0359953 0.0152"/>
             <site name="kp_ring_pip" class="keypoint" pos="0 0 0.0152"/>
             <body name="rf_ds" pos="0 -0.0361 0.0002" quat="1 0 0 0">
               <joint name="rf_dip" class="dip"/>
-              <inertial pos="2.241e-05 -0.02689525 0.015" quat="0.707106781 -0.707106781 0 0" mass="0.016" diaginertia="2.20702545e-06 2.20702545e-06 6.72116364e-07"/>
-              <geom name="rf_ds_tip" class="tip" type="capsule" size="0.0095" fromto="2.241e-05 -0.01489525 0.015 2.241e-05 -0.03889525 0.015"/>
-              <geom class="visual" type="capsule" size="0.0095" fromto="2.241e-05 -0.01489525 0.015 2.241e-05 -0.03889525 0.015"/>
+              <inertial pos="2.241e-05 -0.0268952 0.015" quat="0.707107 -0.707107 0 0" mass="0.016" diaginertia="2.20703e-06 2.20703e-06 6.72116e-07"/>
+              <geom name="rf_ds_tip" class="tip" type="capsule" size="0.0095" fromto="2.241e-05 -0.0148952 0.015 2.241e-05 -0.0388952 0.015"/>
+              <geom class="visual" type="capsule" size="0.0095" fromto="2.241e-05 -0.0148952 0.015 2.241e-05 -0.0388952 0.015"/>
               <site name="kp_ring_dip" class="keypoint" pos="0 0 0.015"/>
               <site name="rf_tip" class="fingertip" pos="0 -0.048 0.015"/>
             </body>
           </body>
         </body>
       </body>
-      <body name="th_mp" pos="-0.06939525 -0.00124224 -0.0216224" quat="0.707106781 0 0.707106781 0">
+      <body name="th_mp" pos="-0.0693953 -0.00124224 -0.0216224" quat="0.707107 0 0.707107 0">
         <joint name="th_cmc" class="th_cmc"/>
-        <inertial pos="-0.0075224 -0.00015776 -0.01100475" quat="0.707106781 0 -0.707106781 0" mass="0.032" diaginertia="4.88533333e-06 4.37333333e-06 3.09333333e-06"/>
-        <geom name="th_mp_motor" class="col" type="box" size="0.011 0.013 0.017" pos="-0.0075224 -0.00015776 -0.01100475" quat="0.707106781 0 -0.707106781 0"/>
-        <geom class="visual" type="box" size="0.011 0.013 0.017" pos="-0.0075224 -0.00015776 -0.01100475" quat="0.707106781 0 -0.707106781 0"/>
+        <inertial pos="-0.0075224 -0.00015776 -0.0110047" quat="0.707107 0 -0.707107 0" mass="0.032" diaginertia="4.88533e-06 4.37333e-06 3.09333e-06"/>
+        <geom name="th_mp_motor" class="col" type="box" size="0.011 0.013 0.017" pos="-0.0075224 -0.00015776 -0.0110047" quat="0.707107 0 -0.707107 0"/>
+        <geom class="visual" type="box" size="0.011 0.013 0.017" pos="-0.0075224 -0.00015776 -0.0110047" quat="0.707107 0 -0.707107 0"/>
         <site name="kp_thumb_cmc" class="keypoint" pos="0 0 0"/>
         <body name="th_bs" pos="0 0.0143 -0.013" quat="0.5 0.5 -0.5 0.5">
           <joint name="th_axl" class="th_axl"/>
           <inertial pos="0 0 0" quat="1 0 0 0" mass="0.003" diaginertia="6e-07 5e-07 2e-07"/>
-          <body name="th_px" pos="0 0.0145 -0.017" quat="0.707106781 -0.707106781 0 0">
+          <body name="th_px" pos="0 0.0145 -0.017" quat="0.707107 -0.707107 0 0">
             <joint name="th_mcp" class="th_mcp"/>
-            <inertial pos="0 0.01094224 -0.0138776" quat="0.707106781 0.707106781 0 0" mass="0.038" diaginertia="5.56358e-06 5.56358e-06 2.11508e-06"/>
-            <geom name="th_px_link" class="col" type="capsule" size="0.011" fromto="0 -5.776e-05 -0.0138776 0 0.02194224 -0.0138776"/>
-            <geom class="visual" type="capsule" size="0.011" fromto="0 -5.776e-05 -0.0138776 0 0.02194224 -0.0138776"/>
+            <inertial pos="0 0.0109422 -0.0138776" quat="0.707107 0.707107 0 0" mass="0.038" diaginertia="5.56357e-06 5.56357e-06 2.11508e-06"/>
+            <geom name="th_px_link" class="col" type="capsule" size="0.011" fromto="0 -5.776e-05 -0.0138776 0 0.0219422 -0.0138776"/>
+            <geom class="visual" type="capsule" size="0.011" fromto="0 -5.776e-05 -0.0138776 0 0.0219422 -0.0138776"/>
             <site name="kp_thumb_mcp" class="keypoint" pos="0 0 -0.0148"/>
             <body name="th_ds" pos="0 0.0466 0.0002" quat="0 0 0 1">
               <joint name="th_ipl" class="th_ipl"/>
-              <inertial pos="0 -0.02434224 -0.0149776" quat="0.707106781 -0.707106781 0 0" mass="0.049" diaginertia="1.8873e-05 1.8873e-05 2.35e-06"/>
-              <geom name="th_ds_tip" class="tip" type="capsule" size="0.01" fromto="0 0.00165776 -0.0149776 0 -0.05034224 -0.0149776"/>
-              <geom class="visual" type="capsule" size="0.01" fromto="0 0.00165776 -0.0149776 0 -0.05034224 -0.0149776"/>
+              <inertial pos="0 -0.0243422 -0.0149776" quat="0.707107 -0.707107 0 0" mass="0.049" diaginertia="1.8873e-05 1.8873e-05 2.35e-06"/>
+              <geom name="th_ds_tip" class="tip" type="capsule" size="0.01" fromto="0 0.00165776 -0.0149776 0 -0.0503422 -0.0149776"/>
+              <geom class="visual" type="capsule" size="0.01" fromto="0 0.00165776 -0.0149776 0 -0.0503422 -0.0149776"/>
               <site name="kp_thumb_ip" class="keypoint" pos="0 0 -0.015"/>
               <site name="th_tip" class="fingertip" pos="0 -0.06 -0.015"/>
             </body>

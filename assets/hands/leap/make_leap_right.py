@@ -76,7 +76,7 @@ def quat(rpy) -> np.ndarray:
 
 
 def f(v) -> str:
-    return " ".join(f"{x:.9g}" if abs(x) > 1e-12 else "0" for x in np.asarray(v, dtype=float).ravel())
+    return " ".join(f"{x:.6g}" if abs(x) > 1e-12 else "0" for x in np.asarray(v, dtype=float).ravel())
 
 
 # --- skeleton: bodies with their frames, used to place geometry given in palm coordinates --------

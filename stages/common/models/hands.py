@@ -127,8 +127,12 @@ def model_names(model_path: Path, source: Path | str, collision: Path | None = N
     return _model_names_cached(str(model_path), str(source), str(collision) if collision else None)
 
 
-def hand_spec(cfg: HandConfig) -> mujoco.MjSpec:
-    """The hand alone as an MjSpec, ready to compile or to attach to a scene (see module doc)."""
+def hand_spec(cfg: HandConfig, visual: bool = True) -> mujoco.MjSpec:
+    """The hand alone as an MjSpec, ready to compile or to attach to a scene (see module doc).
+
+    visual=False drops every geom that does not collide (visual meshes and primitives) and the
+    meshes they used: a lighter model for MJX and for batch kinematics.
+    """
     spec = _load_spec(cfg.mjcf, cfg.path)
     palm = spec.body(cfg.palm_body)
     if palm is None or palm.parent.name != "world":
@@ -169,6 +173,17 @@ def hand_spec(cfg: HandConfig) -> mujoco.MjSpec:
             geom.friction = [1.0 if tip else 0.8, 0.005, 0.0001]
             geom.condim = 4 if tip else 3
 
+    if not visual:
+        for g in list(spec.geoms):
+            if g.contype == 0 and g.conaffinity == 0:
+                spec.delete(g)
+        for mesh in list(spec.meshes):
+            spec.delete(mesh)
+        for mat in list(spec.materials):
+            spec.delete(mat)
+        for tex in list(spec.textures):
+            spec.delete(tex)
+
     for s in cfg.sites:
         site = spec.body(s.body).add_site(name=s.name, pos=list(s.pos), size=[0.003, 0, 0], group=4,
                                           rgba=[0, 0.6, 1, 1])
@@ -196,9 +211,9 @@ def _body_of(spec: mujoco.MjSpec, name: str) -> str:
     return geom.parent.name
 
 
-def hand_model(cfg: HandConfig) -> mujoco.MjModel:
+def hand_model(cfg: HandConfig, visual: bool = True) -> mujoco.MjModel:
     """Compiled MuJoCo model of the hand alone (palm fixed at the world origin)."""
-    return _compile(hand_spec(cfg), cfg.path)
+    return _compile(hand_spec(cfg, visual), cfg.path)
 
 
 def hand_xml(cfg: HandConfig) -> str:
@@ -206,6 +221,38 @@ def hand_xml(cfg: HandConfig) -> str:
     spec = hand_spec(cfg)
     _compile(spec, cfg.path)
     return spec.to_xml()
+
+
+def hand_pinocchio(cfg: HandConfig):
+    """Pinocchio model of the hand alone, parsed from `hand_xml(cfg)` (the same numbers MuJoCo uses).
+
+    Every MuJoCo site is a Pinocchio frame of the same name. Pinocchio's MJCF parser drops sites of
+    bodies without a joint (the palm); those are added here as operational frames on the parsed
+    body frame, at the site's placement in its body as written in the MJCF.
+    """
+    import tempfile
+
+    import pinocchio as pin
+
+    spec = hand_spec(cfg)
+    _compile(spec, cfg.path)
+    xml = spec.to_xml()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{cfg.name}.xml"
+        path.write_text(xml)
+        model = pin.buildModelFromMJCF(str(path))
+    reparsed = mujoco.MjModel.from_xml_string(xml)  # site placements as written in the XML
+    for i in range(reparsed.nsite):
+        name = mujoco.mj_id2name(reparsed, mujoco.mjtObj.mjOBJ_SITE, i)
+        if model.existFrame(name):
+            continue
+        body = mujoco.mj_id2name(reparsed, mujoco.mjtObj.mjOBJ_BODY, reparsed.site_bodyid[i])
+        parent = model.frames[model.getFrameId(body)]
+        w, x, y, z = reparsed.site_quat[i]
+        local = pin.SE3(pin.Quaternion(w, x, y, z).toRotationMatrix(), reparsed.site_pos[i].copy())
+        model.addFrame(pin.Frame(name, parent.parentJoint, model.getFrameId(body),
+                                 parent.placement * local, pin.FrameType.OP_FRAME))
+    return model
 
 
 def site_positions(model: mujoco.MjModel, data: mujoco.MjData, sites) -> np.ndarray:
