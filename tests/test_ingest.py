@@ -206,3 +206,34 @@ def test_same_input_same_bytes(tmp_path):
     run(ingest, "capture", tmp_path / "cap", "--out", tmp_path / "a.mcap")
     run(ingest, "capture", tmp_path / "cap", "--out", tmp_path / "b.mcap")
     assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+
+
+def test_capture_camera_missing_a_frame_line(tmp_path):
+    gt = write_capture(tmp_path / "cap", frames=8, cameras=3)
+    p = tmp_path / "cap" / "detections" / "cam1.jsonl"
+    lines = p.read_text().splitlines(keepends=True)
+    p.write_text("".join(lines[:4] + lines[5:]))          # cam1 wrote nothing for frame 4
+    run(ingest, "capture", tmp_path / "cap", "--out", tmp_path / "d.mcap")
+    d = read_demo(tmp_path / "d.mcap")
+    assert d.num_frames == 8 and np.isnan(d.detections_uvc[4, 1]).all()
+    np.testing.assert_allclose(d.detections_uvc[4, [0, 2]], gt["uvc"][4, [0, 2]], equal_nan=True)
+
+
+def test_console_scripts_end_to_end(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    bindir = Path(sys.executable).parent
+    exe = [shutil.which(n, path=str(bindir)) for n in ("regrind-ingest", "regrind-inspect")]
+    if None in exe:
+        pytest.skip("console scripts not installed (pip install -e .)")
+    write_capture(tmp_path / "cap", frames=6, cameras=2)
+    out = tmp_path / "demo.mcap"
+    r = subprocess.run([exe[0], "capture", str(tmp_path / "cap"), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0 and "6 frames at 30 Hz" in r.stdout, r.stderr
+    r = subprocess.run([exe[1], str(out), "--validate"], capture_output=True, text=True)
+    assert r.returncode == 0 and "valid" in r.stdout, r.stdout + r.stderr
+    r = subprocess.run([exe[0], "capture", str(tmp_path / "cap"), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [f"error: {out}: exists; pass --force to overwrite"]

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from ..common.artifacts import Artifact, read_artifact
+from ..common.cameras import cameras_from_calibration
 from ..common.demo import Demo
 from ..common.errors import InputError
-from ..common.cameras import cameras_from_calibration
 from ..common.geometry import slerp_quats
 from ..common.keypoints import NUM_KEYPOINTS
 from .checks import check_timestamps

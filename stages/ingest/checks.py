@@ -30,7 +30,7 @@ def as_float_array(source: str | Path, field: str, value: Any, shape: Sequence[i
     if arr.ndim != len(shape):
         raise InputError(source, field, f"has shape {arr.shape}, expected {want}")
     dims = {} if dims is None else dims
-    for axis, (have, w) in enumerate(zip(arr.shape, shape)):
+    for axis, (have, w) in enumerate(zip(arr.shape, shape, strict=True)):
         if isinstance(w, int):
             if have != w:
                 raise InputError(source, field, f"has shape {arr.shape}, expected {want}")

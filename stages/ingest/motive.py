@@ -135,8 +135,8 @@ def read_motive_csv(path: str | Path, rigid_body: str | None = None) -> MocapTra
         return out
 
     time = check_timestamps(path, "Time (Seconds)", numbers(1, "Time (Seconds)"))
-    quat_xyzw = np.stack([numbers(c, f"{rigid_body} Rotation {a}") for c, a in zip(rot_cols, "XYZW")], -1)
-    pos_raw = np.stack([numbers(c, f"{rigid_body} Position {a}") for c, a in zip(pos_cols, "XYZ")], -1)
+    quat_xyzw = np.stack([numbers(c, f"{rigid_body} Rotation {a}") for c, a in zip(rot_cols, "XYZW", strict=True)], -1)
+    pos_raw = np.stack([numbers(c, f"{rigid_body} Position {a}") for c, a in zip(pos_cols, "XYZ", strict=True)], -1)
     finite = pos_raw[np.isfinite(pos_raw)]
     if finite.size == 0:
         raise InputError(path, f"{rigid_body} Position", "is empty in every row (rigid body never tracked)")
