@@ -372,13 +372,9 @@ def smooth_savgol(x: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
-def smooth_oneeuro(x: np.ndarray, rate_hz: float, min_cutoff: float = 1.0, beta: float = 5.0,
-                   d_cutoff: float = 1.0) -> np.ndarray:
-    """One-euro filter (Casiez et al. 2012) along time of (T, K, 3), per keypoint, restarted after
-    every gap; the cutoff grows with the keypoint's speed [m/s]."""
+def _oneeuro_pass(x: np.ndarray, rate_hz: float, min_cutoff: float, beta: float, d_cutoff: float) -> np.ndarray:
     def alpha(cutoff):
-        tau = 1.0 / (2 * np.pi * cutoff)
-        return 1.0 / (1.0 + tau * rate_hz)
+        return 1.0 / (1.0 + rate_hz / (2 * np.pi * cutoff))
 
     out = x.copy()
     prev = np.full(x.shape[1:], np.nan)
@@ -389,12 +385,19 @@ def smooth_oneeuro(x: np.ndarray, rate_hz: float, min_cutoff: float = 1.0, beta:
         fresh = ~np.isfinite(prev).all(-1) | ~np.isfinite(xi).all(-1)
         dx = np.where(fresh[:, None], 0.0, (xi - prev) * rate_hz)
         dprev = np.where(fresh[:, None], 0.0, a_d * dx + (1 - a_d) * dprev)
-        speed = np.linalg.norm(dprev, axis=-1, keepdims=True)
-        a = alpha(min_cutoff + beta * speed)
-        yi = np.where(fresh[:, None], xi, a * xi + (1 - a) * prev)
-        out[i] = yi
-        prev = yi
+        a = alpha(min_cutoff + beta * np.linalg.norm(dprev, axis=-1, keepdims=True))
+        out[i] = prev = np.where(fresh[:, None], xi, a * xi + (1 - a) * prev)
     return out
+
+
+def smooth_oneeuro(x: np.ndarray, rate_hz: float, min_cutoff: float = 1.0, beta: float = 5.0,
+                   d_cutoff: float = 1.0) -> np.ndarray:
+    """One-euro filter (Casiez et al. 2012) along time of (T, K, 3), per keypoint, restarted after
+    every gap: an exponential smoother whose cutoff [Hz] grows with the keypoint's speed [m/s],
+    ``min_cutoff + beta * speed``. Offline, it runs forward and then backward over the result, so
+    the two lags cancel (zero phase)."""
+    fwd = _oneeuro_pass(x, rate_hz, min_cutoff, beta, d_cutoff)
+    return _oneeuro_pass(fwd[::-1], rate_hz, min_cutoff, beta, d_cutoff)[::-1].copy()
 
 
 # ------------------------------------------------------------------------------------------
