@@ -119,9 +119,18 @@ def wrist_qpos_from_pose(model: SceneModel, R: np.ndarray, p: np.ndarray) -> np.
     return np.concatenate([t, e])
 
 
-def palm_from_human(wrist_R: np.ndarray, wrist_p: np.ndarray, wrist_to_palm) -> tuple[np.ndarray, np.ndarray]:
-    pos = np.asarray(wrist_to_palm["pos"], float)
-    w, x, y, z = np.asarray(wrist_to_palm["quat"], float)
+def wrist_to_palm(hand) -> tuple[np.ndarray, np.ndarray]:
+    """(pos, quat wxyz) of the palm body frame in the human wrist frame (HandConfig fields
+    wrist_to_palm_pos/quat, or a {pos, quat} mapping ``wrist_to_palm``)."""
+    if hasattr(hand, "wrist_to_palm_pos"):
+        return np.asarray(hand.wrist_to_palm_pos, float), np.asarray(hand.wrist_to_palm_quat, float)
+    return np.asarray(hand.wrist_to_palm["pos"], float), np.asarray(hand.wrist_to_palm["quat"], float)
+
+
+def palm_from_human(wrist_R: np.ndarray, wrist_p: np.ndarray, hand) -> tuple[np.ndarray, np.ndarray]:
+    """World palm pose (R, p) from the human wrist frame (R, p)."""
+    pos, quat = wrist_to_palm(hand)
+    w, x, y, z = quat
     Rwp = Rotation.from_quat([x, y, z, w]).as_matrix()
     return wrist_R @ Rwp, wrist_p + wrist_R @ pos
 
@@ -212,7 +221,7 @@ def initial_guess(model: SceneModel, hand, human_keypoints21: np.ndarray) -> np.
     from stages.common.keypoints import wrist_frame
 
     R, p = wrist_frame(human_keypoints21)
-    Rp, pp = palm_from_human(R, p, hand.wrist_to_palm)
+    Rp, pp = palm_from_human(R, p, hand)
     q = model.default.copy()
     q[:6] = wrist_qpos_from_pose(model, Rp, pp)
     return lift_out_of_penetration(model, q)

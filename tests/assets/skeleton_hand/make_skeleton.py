@@ -90,18 +90,22 @@ def main():
     scene = lines[:4] + ['    <geom name="table" type="box" pos="0 0 -0.02" size="0.6 0.6 0.02"/>'] + lines[4:5] + wrist
     scene += lines[5:-2] + ['    <body name="box" pos="0 0 0.02">', '      <freejoint name="object_free"/>',
                             f'      <geom name="box_geom" type="box" size="{fmt(BOX)}"/>', '    </body>']
-    scene += lines[-2:]
+    acts = ['  <actuator>'] + [f'    <position name="{j}" joint="{j}" kp="{kp}" kv="{kv}"/>' for j, kp, kv in
+                               [(w, 200, 20) for w in ("wrist_tx", "wrist_ty", "wrist_tz")]
+                               + [(w, 20, 2) for w in ("wrist_rx", "wrist_ry", "wrist_rz")]
+                               + [(j, 2.0, 0.05) for j in joint_names()]] + ['  </actuator>']
+    scene += lines[-2:-1] + acts + lines[-1:]
     (HERE / "scene_box.xml").write_text("\n".join(scene) + "\n")
     js = joint_names()
     y = ["# A robot built as the human skeleton: the analytic retargeting test (tests/test_retarget.py).",
          "name: skeleton", "mjcf: skeleton_hand.xml", "palm_body: palm", "joints:"]
     y += [f"  - {j}" for j in js]
-    y += ["actuators:"] + [f"  {j}: {{kp: 2.0, kd: 0.05, force_limit: 5.0}}" for j in js]
-    y += ["default_pose:"] + [f"  {j}: 0.0" for j in js]
+    y += ["actuators:", "  default: {kp: 2.0, kd: 0.05, force_limit: 5.0}"]
+    y += [f"default_pose: [{', '.join(['0.0'] * len(js))}]"]
     y += ["keypoints:"]
     kps = ["wrist"] + [n for f in FINGERS for n in NAMES[f]]
     y += [f"  - {{human: {k}, site: {k}, weight: 1.0}}" for k in kps]
-    y += ["fingertip_sites: [thumb_tip, index_tip, middle_tip, ring_tip, little_tip]",
+    y += ["fingertip_sites: {thumb: thumb_tip, index: index_tip, middle: middle_tip, ring: ring_tip, little: little_tip}",
           "collision_exclude: []",
           "wrist_to_palm: {pos: [0.0, 0.0, 0.0], quat: [1.0, 0.0, 0.0, 0.0]}",
           "object_scale: {scissors: 1.0, screwdriver: 1.0}"]

@@ -128,4 +128,57 @@
       <geom name="box_geom" type="box" size="0.04 0.03 0.02"/>
     </body>
   </worldbody>
+  <actuator>
+    <position name="wrist_tx" joint="wrist_tx" kp="200" kv="20"/>
+    <position name="wrist_ty" joint="wrist_ty" kp="200" kv="20"/>
+    <position name="wrist_tz" joint="wrist_tz" kp="200" kv="20"/>
+    <position name="wrist_rx" joint="wrist_rx" kp="20" kv="2"/>
+    <position name="wrist_ry" joint="wrist_ry" kp="20" kv="2"/>
+    <position name="wrist_rz" joint="wrist_rz" kp="20" kv="2"/>
+    <position name="thumb_1_x" joint="thumb_1_x" kp="2.0" kv="0.05"/>
+    <position name="thumb_1_y" joint="thumb_1_y" kp="2.0" kv="0.05"/>
+    <position name="thumb_1_z" joint="thumb_1_z" kp="2.0" kv="0.05"/>
+    <position name="thumb_2_x" joint="thumb_2_x" kp="2.0" kv="0.05"/>
+    <position name="thumb_2_y" joint="thumb_2_y" kp="2.0" kv="0.05"/>
+    <position name="thumb_2_z" joint="thumb_2_z" kp="2.0" kv="0.05"/>
+    <position name="thumb_3_x" joint="thumb_3_x" kp="2.0" kv="0.05"/>
+    <position name="thumb_3_y" joint="thumb_3_y" kp="2.0" kv="0.05"/>
+    <position name="thumb_3_z" joint="thumb_3_z" kp="2.0" kv="0.05"/>
+    <position name="index_1_x" joint="index_1_x" kp="2.0" kv="0.05"/>
+    <position name="index_1_y" joint="index_1_y" kp="2.0" kv="0.05"/>
+    <position name="index_1_z" joint="index_1_z" kp="2.0" kv="0.05"/>
+    <position name="index_2_x" joint="index_2_x" kp="2.0" kv="0.05"/>
+    <position name="index_2_y" joint="index_2_y" kp="2.0" kv="0.05"/>
+    <position name="index_2_z" joint="index_2_z" kp="2.0" kv="0.05"/>
+    <position name="index_3_x" joint="index_3_x" kp="2.0" kv="0.05"/>
+    <position name="index_3_y" joint="index_3_y" kp="2.0" kv="0.05"/>
+    <position name="index_3_z" joint="index_3_z" kp="2.0" kv="0.05"/>
+    <position name="middle_1_x" joint="middle_1_x" kp="2.0" kv="0.05"/>
+    <position name="middle_1_y" joint="middle_1_y" kp="2.0" kv="0.05"/>
+    <position name="middle_1_z" joint="middle_1_z" kp="2.0" kv="0.05"/>
+    <position name="middle_2_x" joint="middle_2_x" kp="2.0" kv="0.05"/>
+    <position name="middle_2_y" joint="middle_2_y" kp="2.0" kv="0.05"/>
+    <position name="middle_2_z" joint="middle_2_z" kp="2.0" kv="0.05"/>
+    <position name="middle_3_x" joint="middle_3_x" kp="2.0" kv="0.05"/>
+    <position name="middle_3_y" joint="middle_3_y" kp="2.0" kv="0.05"/>
+    <position name="middle_3_z" joint="middle_3_z" kp="2.0" kv="0.05"/>
+    <position name="ring_1_x" joint="ring_1_x" kp="2.0" kv="0.05"/>
+    <position name="ring_1_y" joint="ring_1_y" kp="2.0" kv="0.05"/>
+    <position name="ring_1_z" joint="ring_1_z" kp="2.0" kv="0.05"/>
+    <position name="ring_2_x" joint="ring_2_x" kp="2.0" kv="0.05"/>
+    <position name="ring_2_y" joint="ring_2_y" kp="2.0" kv="0.05"/>
+    <position name="ring_2_z" joint="ring_2_z" kp="2.0" kv="0.05"/>
+    <position name="ring_3_x" joint="ring_3_x" kp="2.0" kv="0.05"/>
+    <position name="ring_3_y" joint="ring_3_y" kp="2.0" kv="0.05"/>
+    <position name="ring_3_z" joint="ring_3_z" kp="2.0" kv="0.05"/>
+    <position name="little_1_x" joint="little_1_x" kp="2.0" kv="0.05"/>
+    <position name="little_1_y" joint="little_1_y" kp="2.0" kv="0.05"/>
+    <position name="little_1_z" joint="little_1_z" kp="2.0" kv="0.05"/>
+    <position name="little_2_x" joint="little_2_x" kp="2.0" kv="0.05"/>
+    <position name="little_2_y" joint="little_2_y" kp="2.0" kv="0.05"/>
+    <position name="little_2_z" joint="little_2_z" kp="2.0" kv="0.05"/>
+    <position name="little_3_x" joint="little_3_x" kp="2.0" kv="0.05"/>
+    <position name="little_3_y" joint="little_3_y" kp="2.0" kv="0.05"/>
+    <position name="little_3_z" joint="little_3_z" kp="2.0" kv="0.05"/>
+  </actuator>
 </mujoco>

@@ -1,0 +1,150 @@
+"""regrind-retarget: a demo -> a robot reference (interaction mesh, or the ik / ik-project baselines);
+`compare` quality metrics of several references; `plot` one reference."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+import numpy as np
+
+from stages.common.artifacts import provenance, read_npz, sha256_of, write_npz
+from stages.common.cli import force_option, progress, run_cli
+from stages.common.errors import InputError
+
+from .pipeline import METHODS
+
+KIND = "reference"
+
+
+def load_scene_model(task: str, hand_name: str, scene_path: str | None):
+    """(SceneModel, hand config, object model, scene sha256) for a task-hand pair."""
+    import mujoco
+
+    from stages.common.models.hand_config import load_hand_config
+    from stages.common.models.objects import load_object
+
+    from .model import SceneModel
+
+    hand = load_hand_config(hand_name)
+    scale = float(hand.object_scale[task])
+    if scene_path is not None:
+        try:
+            m = mujoco.MjModel.from_xml_path(str(scene_path))
+        except Exception as e:  # noqa: BLE001
+            raise InputError(scene_path, "scene", f"does not load in MuJoCo: {e}") from None
+        obj = load_object(task, scale)
+        sha = sha256_of(scene_path)
+    else:
+        from stages.common.models.scene import build_scene
+
+        scene = build_scene(task, hand_name)
+        m = scene.mj_model()
+        obj = scene.obj
+        import hashlib
+
+        sha = hashlib.sha256(scene.xml.encode()).hexdigest()
+    return SceneModel(m, hand), hand, obj, sha
+
+
+def retarget_demo(demo_path: str, task: str, hand_name: str, method: str, frames: int | None = None,
+                  scene_path: str | None = None, cfg=None, show_progress: bool | None = None):
+    """Load, retarget and return (arrays, meta, result, config dict)."""
+    from dataclasses import asdict
+
+    from stages.common.demo import read_demo
+
+    from .pipeline import detect_phases, prepare_inputs, reference_arrays, reference_meta, run_method
+    from .solver import RetargetConfig
+
+    cfg = cfg or RetargetConfig()
+    demo = read_demo(demo_path)
+    if demo.task is not None and demo.task != task:
+        raise InputError(demo_path, "meta.task", f"the demo is a {demo.task!r} demo, not {task!r}")
+    model, hand, obj, sha = load_scene_model(task, hand_name, scene_path)
+    inp = prepare_inputs(demo, obj, hand, obj.scale, cfg.rate_hz, frames, source=demo_path)
+    prog = None if show_progress is False else (lambda it: progress(it, total=len(inp.t), desc=f"retarget {method}"))
+    res = run_method(method, model, hand, inp, cfg, progress=prog)
+    pickup, use = detect_phases(task, inp.t, inp.object_qpos[:, :3], inp.object_qpos[:, 3:7], inp.object_joint,
+                                inp.scale)
+    arrays = reference_arrays(res, inp, model, hand)
+    meta = reference_meta(task, hand, method, inp, model, res, cfg, pickup, use, sha)
+    return arrays, meta, res, asdict(cfg)
+
+
+@click.group()
+def main():
+    """Retarget a human demo to a robot hand, compare references, plot one."""
+
+
+@main.command("run")
+@click.argument("demo", type=click.Path(exists=True, dir_okay=False))
+@click.option("--task", required=True, type=click.Choice(["scissors", "screwdriver"]))
+@click.option("--hand", "hand_name", required=True, help="Hand name (leap, wuji) or a path to a hand.yaml.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="reference.npz to write.")
+@click.option("--method", type=click.Choice(METHODS), default="interaction-mesh", show_default=True)
+@click.option("--frames", type=int, default=None, help="Only the first N frames at 120 Hz (quick runs).")
+@click.option("--scene", "scene_path", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Scene MJCF (default: built from the task and hand).")
+@click.option("--strict", is_flag=True, help="Exit 1 when any frame is flagged.")
+@force_option
+@run_cli
+def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, force):
+    """Retarget DEMO (a demo MCAP) into a reference NPZ."""
+    from stages.common.artifacts import check_output
+
+    check_output(out, force)
+    arrays, meta, res, cfgd = retarget_demo(demo, task, hand_name, method, frames, scene_path)
+    config = {"task": task, "hand": hand_name, "method": method, "frames": frames, **cfgd}
+    inputs = [demo] + ([scene_path] if scene_path else [])
+    write_npz(out, KIND, arrays, provenance("retarget", config, inputs), meta, force=force)
+    T = len(arrays["t"])
+    flagged = meta["flagged_frames"]
+    click.echo(f"{out}: {T} frames, method {method}, max penetration {1e3 * float(arrays['max_penetration'].max()):.2f} mm, "
+               f"pickup {meta['pickup_index']}, use {meta['use_index']}, {res.timers.total:.1f} s", err=True)
+    if flagged:
+        shown = ", ".join(str(i) for i in flagged[:10]) + (" ..." if len(flagged) > 10 else "")
+        click.echo(f"warning: {len(flagged)} flagged frame(s) (QP failed or penetration > 2 mm): {shown}", err=True)
+        if strict:
+            sys.exit(1)
+
+
+@main.command("compare")
+@click.argument("refs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None, help="Folder for compare.png.")
+@click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON.")
+@run_cli
+def compare_cmd(refs, out_dir, as_json):
+    """Quality metrics of several references side by side."""
+    import json
+
+    from .metrics import format_table, reference_metrics
+
+    arts = [read_npz(r, KIND) for r in refs]
+    names = [f"{Path(r).stem}:{a.meta['method']}" for r, a in zip(refs, arts)]
+    rows = [reference_metrics(a.data, a.meta) for a in arts]
+    if as_json:
+        click.echo(json.dumps(dict(zip(names, rows)), indent=2))
+    else:
+        click.echo(format_table(names, rows))
+    if out_dir:
+        from .plots import plot_compare
+
+        click.echo(f"wrote {plot_compare(names, [a.data for a in arts], out_dir)}", err=True)
+
+
+@main.command("plot")
+@click.argument("ref", type=click.Path(exists=True, dir_okay=False))
+@click.option("--frame", type=int, default=0, show_default=True, help="Frame whose interaction mesh is drawn.")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False))
+@run_cli
+def plot_cmd(ref, frame, out_dir):
+    """Per-frame penetration, energy and joint plots, and one frame's interaction mesh (PNG)."""
+    from .plots import plot_reference
+
+    art = read_npz(ref, KIND)
+    if not 0 <= frame < len(np.asarray(art.data["t"])):
+        raise InputError(ref, "--frame", f"expected 0..{len(art.data['t']) - 1}, got {frame}")
+    for p in plot_reference(art.data, art.meta, frame, out_dir):
+        click.echo(f"wrote {p}", err=True)

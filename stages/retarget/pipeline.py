@@ -1,0 +1,218 @@
+"""From a demo to a reference: resampling, object-scale scaling, object keypoints, the chosen
+method, task-phase detection, quality metrics and the `reference` artifact's arrays and meta."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from stages.common.demo import Demo, resample
+from stages.common.errors import InputError
+from stages.common.geometry import quat_conj, quat_mul, quat_to_axis_angle, quat_to_mat
+from stages.common.keypoints import OPENPOSE_NAMES
+
+from .mesh import InteractionMesh
+from .model import SceneModel, keypoint_map
+from .solver import RetargetConfig, RetargetResult, retarget_interaction_mesh
+
+METHODS = ("interaction-mesh", "ik", "ik-project")
+PICKUP_LIFT = 0.01       # [m] object displacement from its first pose that counts as picked up (1x scale)
+PICKUP_ANGLE = 0.15      # [rad] ... or rotation
+USE_JOINT = 0.1          # [rad] scissors: hinge change from its value at pickup that starts the use phase
+USE_SPIN = 1.5           # [rad/s] screwdriver: spin rate about the long axis that starts the use phase
+USE_UPRIGHT = np.deg2rad(30.0)  # screwdriver fallback: tip within this angle of straight down
+
+
+@dataclass
+class RetargetInputs:
+    """Per-frame inputs at the retarget rate, already scaled to the pair's object scale."""
+
+    t: np.ndarray                       # (T,)
+    object_qpos: np.ndarray             # (T, 7) pos + quat wxyz
+    object_joint: np.ndarray | None     # (T,)
+    object_keypoints: np.ndarray        # (T, 50, 3)
+    human_keypoints: np.ndarray         # (T, K, 3) in keypoint-map order
+    human_keypoints21: np.ndarray       # (T, 21, 3)
+    scale: float
+    pivot: np.ndarray                   # (3,) the fixed point of the scaling
+    keypoint_names: list[str]
+
+
+def scale_about(points: np.ndarray, pivot: np.ndarray, s: float) -> np.ndarray:
+    return pivot + s * (np.asarray(points, float) - pivot)
+
+
+def prepare_inputs(demo: Demo, obj, hand, scale: float, rate_hz: float = 120.0, frames: int | None = None,
+                   source: str | None = None) -> RetargetInputs:
+    """Resample ``demo`` to ``rate_hz``, check the used hand keypoints for NaN, and scale the human
+    keypoints and object position by ``scale / demo.object_scale`` about the pivot
+    (x0, y0, 0): the object's first position projected on the table, so the table stays at z = 0.
+    ``obj`` is the ObjectModel at the pair's scale (its keypoints are already scaled)."""
+    if demo.hand_keypoints is None:
+        raise InputError(source, "/hand/keypoints", "the demo has no hand keypoints to retarget")
+    d = demo if abs(demo.rate_hz - rate_hz) < 1e-9 else resample(demo, rate_hz)
+    T = d.num_frames if frames is None else min(int(frames), d.num_frames)
+    names = [h for h, _, _ in keypoint_map(hand)]
+    idx = [OPENPOSE_NAMES.index(n) for n in names]
+    hk21 = np.asarray(d.hand_keypoints[:T], float)
+    bad = np.nonzero(~np.isfinite(hk21[:, idx]).all(axis=(1, 2)))[0]
+    if len(bad):
+        shown = ", ".join(str(int(b)) for b in bad[:10]) + (" ..." if len(bad) > 10 else "")
+        raise InputError(source, "/hand/keypoints",
+                         f"{len(bad)} frame(s) at {rate_hz:g} Hz have NaN in keypoints the hand uses: {shown}")
+    s = float(scale) / float(demo.object_scale or 1.0)
+    pos = np.asarray(d.object_pos[:T], float)
+    pivot = np.array([pos[0, 0], pos[0, 1], 0.0])
+    pos_s = scale_about(pos, pivot, s)
+    quat = np.asarray(d.object_quat[:T], float)
+    joint = None if d.object_joint is None else np.asarray(d.object_joint[:T], float)
+    hk21_s = scale_about(hk21, pivot, s)
+    if obj.hinge is None:
+        joint_for_kp = None
+    else:
+        joint_for_kp = np.zeros(T) if joint is None else joint
+    okp = obj.keypoints_world(pos_s, quat, joint_for_kp)
+    return RetargetInputs(t=np.asarray(d.t[:T], float), object_qpos=np.concatenate([pos_s, quat], 1),
+                          object_joint=joint if obj.hinge is not None else None, object_keypoints=okp,
+                          human_keypoints=hk21_s[:, idx], human_keypoints21=hk21_s, scale=s, pivot=pivot,
+                          keypoint_names=names)
+
+
+def run_method(method: str, model: SceneModel, hand, inp: RetargetInputs, cfg: RetargetConfig | None = None,
+               progress=None) -> RetargetResult:
+    cfg = cfg or RetargetConfig()
+    if method == "interaction-mesh":
+        return retarget_interaction_mesh(model, hand, inp.object_qpos, inp.object_joint, inp.object_keypoints,
+                                         inp.human_keypoints, inp.human_keypoints21, cfg, progress)
+    from .baselines import retarget_ik, retarget_ik_project
+
+    if method == "ik":
+        res = retarget_ik(model, hand, inp.object_qpos, inp.object_joint, inp.human_keypoints,
+                          inp.human_keypoints21, cfg, progress=progress)
+    elif method == "ik-project":
+        res = retarget_ik_project(model, hand, inp.object_qpos, inp.object_joint, inp.human_keypoints,
+                                  inp.human_keypoints21, cfg, progress=progress)
+    else:
+        raise InputError(None, "--method", f"expected one of {', '.join(METHODS)}, got {method!r}")
+    res.energy = laplacian_energies(inp.object_keypoints, inp.human_keypoints, res.robot_keypoints)
+    res.flagged = res.flagged | (res.penetration > cfg.penetration_tol)
+    return res
+
+
+def laplacian_energies(object_kp: np.ndarray, human_kp: np.ndarray, robot_kp: np.ndarray) -> np.ndarray:
+    """Per frame sum_i ||L_i(target) - L_i(source)||^2 on the frame's source Delaunay mesh."""
+    return np.array([float(np.sum(InteractionMesh(o, h).residual(r) ** 2))
+                     for o, h, r in zip(object_kp, human_kp, robot_kp)])
+
+
+# ------------------------------------------------------------------------------------------------
+# task phases
+
+
+def _angular_velocity(quat: np.ndarray, dt: float) -> np.ndarray:
+    """(T, 3) world angular velocity from wxyz quaternions (central differences)."""
+    q = np.asarray(quat, float)
+    dq = quat_mul(q[2:], quat_conj(q[:-2])) if len(q) > 2 else np.zeros((0, 4))
+    w = quat_to_axis_angle(dq) / (2 * dt) if len(dq) else np.zeros((0, 3))
+    return np.concatenate([w[:1], w, w[-1:]]) if len(w) else np.zeros((len(q), 3))
+
+
+def detect_phases(task: str, t: np.ndarray, object_pos: np.ndarray, object_quat: np.ndarray,
+                  object_joint: np.ndarray | None, scale: float = 1.0) -> tuple[int, int]:
+    """(pickup_index, use_index) from the object motion (README "## Retargeting"):
+
+    - pickup: the first frame where the object has moved more than PICKUP_LIFT * scale from its
+      first position, or turned more than PICKUP_ANGLE (0 if it never does);
+    - use, scissors: the first frame at or after pickup where the hinge differs from its value at
+      pickup by more than USE_JOINT;
+    - use, screwdriver: the first frame at or after pickup where the spin rate about the tool's long
+      axis exceeds USE_SPIN for 0.1 s; if it never spins, the first frame with the tip within
+      USE_UPRIGHT of straight down;
+    - use falls back to pickup when its condition never holds; always use >= pickup.
+    """
+    T = len(t)
+    disp = np.linalg.norm(object_pos - object_pos[0], axis=1)
+    rel = quat_mul(object_quat, quat_conj(np.broadcast_to(object_quat[0], object_quat.shape)))
+    ang = np.linalg.norm(quat_to_axis_angle(rel), axis=1)
+    moved = np.nonzero((disp > PICKUP_LIFT * scale) | (ang > PICKUP_ANGLE))[0]
+    pickup = int(moved[0]) if len(moved) else 0
+    use = pickup
+    if task == "scissors" and object_joint is not None:
+        d = np.abs(object_joint - object_joint[pickup])
+        hit = np.nonzero(d[pickup:] > USE_JOINT)[0]
+        use = pickup + int(hit[0]) if len(hit) else pickup
+    elif task == "screwdriver" and T > 2:
+        dt = float(np.median(np.diff(t)))
+        w = _angular_velocity(object_quat, dt)
+        axis = quat_to_mat(object_quat)[:, :, 1]
+        spin = np.abs(np.sum(w * axis, axis=1))
+        win = max(1, int(round(0.1 / dt)))
+        fast = spin > USE_SPIN
+        run = np.convolve(fast.astype(float), np.ones(win), "full")[win - 1:win - 1 + T]  # count in [i-win+1, i]
+        hit = np.nonzero(run[pickup:] >= win)[0]
+        if len(hit):
+            use = pickup + int(hit[0]) - (win - 1)
+        else:
+            up = np.nonzero(axis[pickup:, 2] < -np.cos(USE_UPRIGHT))[0]
+            use = pickup + int(up[0]) if len(up) else pickup
+        use = max(use, pickup)
+    return pickup, int(max(use, pickup))
+
+
+# ------------------------------------------------------------------------------------------------
+# the artifact
+
+
+def reference_arrays(res: RetargetResult, inp: RetargetInputs, model: SceneModel, hand) -> dict[str, np.ndarray]:
+    T = len(inp.t)
+    fingertips = list(_fingertips(hand))
+    tips = []
+    if fingertips:
+        for t in range(T):
+            model.set_object(inp.object_qpos[t, :3], inp.object_qpos[t, 3:7],
+                             None if inp.object_joint is None else inp.object_joint[t])
+            model.forward(res.q[t])
+            tips.append(model.site_pos(fingertips))
+    arrays = {
+        "t": inp.t, "qpos": res.qpos, "wrist_qpos": res.q[:, :6], "wrist_pos": res.wrist_pos,
+        "wrist_quat": res.wrist_quat, "joint_pos": res.q[:, 6:], "object_pos": inp.object_qpos[:, :3],
+        "object_quat": inp.object_qpos[:, 3:7],
+        "object_joint": np.zeros(T) if inp.object_joint is None else inp.object_joint,
+        "object_keypoints": inp.object_keypoints, "robot_keypoints": res.robot_keypoints,
+        "human_keypoints": inp.human_keypoints, "status": res.status.astype(np.int64),
+        "flagged": res.flagged.astype(bool), "objective": res.objective, "laplacian_energy": res.energy,
+        "max_penetration": res.penetration, "iterations": res.iterations.astype(np.int64),
+        "solve_time": res.solve_time,
+    }
+    if fingertips:
+        arrays["fingertip_pos"] = np.array(tips)
+    return arrays
+
+
+def _fingertips(hand) -> list[str]:
+    ft = getattr(hand, "fingertip_sites", None) or {}
+    return list(ft.values()) if isinstance(ft, dict) else list(ft)
+
+
+def reference_meta(task: str, hand, method: str, inp: RetargetInputs, model: SceneModel, res: RetargetResult,
+                   cfg: RetargetConfig, pickup: int, use: int, scene_sha256: str | None = None) -> dict:
+    from .solver import velocity_bounds
+
+    meta = {
+        "rate_hz": float(cfg.rate_hz), "task": task, "hand": str(hand.name), "method": method,
+        "object_scale": float(inp.scale), "joint_names": list(hand.joints), "keypoint_names": inp.keypoint_names,
+        "fingertip_sites": _fingertips(hand), "pickup_index": int(pickup), "use_index": int(use),
+        "flagged_frames": [int(i) for i in np.nonzero(res.flagged)[0]],
+        "scale_pivot": [float(x) for x in inp.pivot],
+        "variable_names": list(model.var_names),
+        "variable_range": [[float(a), float(b)] for a, b in zip(model.lower, model.upper)],
+        "velocity_limit": [float(v) for v in velocity_bounds(model, cfg, hand)],
+    }
+    if scene_sha256:
+        meta["scene_sha256"] = scene_sha256
+    return meta
+
+
+def replace_cfg(cfg: RetargetConfig, **kw) -> RetargetConfig:
+    return replace(cfg, **kw)

@@ -1,0 +1,94 @@
+"""PNG plots of references: per-frame penetration, Laplacian energy and joint trajectories, the
+interaction mesh of one frame (matplotlib 3D), and side-by-side comparisons."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_reference(arrays: dict, meta: dict, frame: int, out_dir: str | Path) -> list[Path]:
+    from .mesh import InteractionMesh
+
+    plt = _plt()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t = np.asarray(arrays["t"])
+    paths = []
+
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    ax[0].plot(t, 1e3 * np.asarray(arrays["max_penetration"]))
+    ax[0].set_ylabel("max penetration [mm]")
+    ax[1].semilogy(t, np.maximum(np.asarray(arrays["laplacian_energy"], float), 1e-16))
+    ax[1].set_ylabel("Laplacian energy [m^2]")
+    jp = np.asarray(arrays["joint_pos"])
+    for j in range(jp.shape[1]):
+        ax[2].plot(t, jp[:, j], lw=0.8, label=meta["joint_names"][j] if j < len(meta["joint_names"]) else None)
+    ax[2].set_ylabel("joint [rad]")
+    ax[2].set_xlabel("t [s]")
+    for a in ax:
+        for k, c in (("pickup_index", "g"), ("use_index", "r")):
+            if k in meta and meta[k] < len(t):
+                a.axvline(t[meta[k]], color=c, ls="--", lw=0.8)
+    if jp.shape[1] <= 20:
+        ax[2].legend(fontsize=6, ncol=4)
+    fig.suptitle(f"{meta['task']} / {meta['hand']} / {meta['method']}")
+    fig.tight_layout()
+    p = out / "trajectories.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    paths.append(p)
+
+    k = int(np.clip(frame, 0, len(t) - 1))
+    okp, hkp, rkp = (np.asarray(arrays[n])[k] for n in ("object_keypoints", "human_keypoints", "robot_keypoints"))
+    mesh = InteractionMesh(okp, hkp)
+    fig = plt.figure(figsize=(12, 6))
+    for i, (title, pts) in enumerate((("source (object + human)", mesh.source),
+                                      ("target (object + robot)", mesh.target(rkp)))):
+        a = fig.add_subplot(1, 2, i + 1, projection="3d")
+        for e0, e1 in mesh.edges:
+            a.plot(*pts[[e0, e1]].T, color="0.7", lw=0.4)
+        a.scatter(*pts[:mesh.num_object].T, s=6, c="tab:blue", label="object")
+        a.scatter(*pts[mesh.num_object:].T, s=10, c="tab:red", label="hand")
+        a.set_title(title)
+        lo, hi = pts.min(0), pts.max(0)
+        c, r = (lo + hi) / 2, (hi - lo).max() / 2
+        a.set_xlim(c[0] - r, c[0] + r)
+        a.set_ylim(c[1] - r, c[1] + r)
+        a.set_zlim(c[2] - r, c[2] + r)
+        a.legend(fontsize=7)
+    fig.suptitle(f"interaction mesh, frame {k} (t = {t[k]:.3f} s)")
+    p = out / f"mesh_frame{k:05d}.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    paths.append(p)
+    return paths
+
+
+def plot_compare(names: list[str], arrays_list: list[dict], out_dir: str | Path) -> Path:
+    plt = _plt()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for n, a in zip(names, arrays_list):
+        ax[0].plot(a["t"], 1e3 * np.asarray(a["max_penetration"]), label=n)
+        ax[1].semilogy(a["t"], np.maximum(np.asarray(a["laplacian_energy"], float), 1e-16), label=n)
+    ax[0].set_ylabel("max penetration [mm]")
+    ax[1].set_ylabel("Laplacian energy [m^2]")
+    ax[1].set_xlabel("t [s]")
+    ax[0].legend(fontsize=8)
+    fig.tight_layout()
+    p = out / "compare.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    return p
