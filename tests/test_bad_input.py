@@ -269,3 +269,10 @@ def test_inspect_rejects_what_ingest_rejects(tmp_path):
     write_capture(tmp_path / "cap", frames=6, cameras=2, det_ids=["cam0", "camZ"])
     r = CliRunner().invoke(inspect, [str(tmp_path / "cap"), "--validate"])
     assert r.exit_code == 1 and "camZ" in r.stderr
+
+
+def test_mocap_rigid_body_not_in_the_export(tmp_path, cap):
+    doc = json.loads((cap / "capture.json").read_text())
+    doc["data"]["mocap_rigid_body"] = "screwdriver"
+    (cap / "capture.json").write_text(json.dumps(doc))
+    fails(tmp_path, ["capture", cap], "mocap.csv", "Name", "no rigid body 'screwdriver'", "['scissors']")

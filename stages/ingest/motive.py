@@ -104,7 +104,10 @@ def read_motive_csv(path: str | Path, rigid_body: str | None = None) -> MocapTra
             raise InputError(path, "Name", f"holds rigid bodies {bodies}; name the one to use (manifest mocap_rigid_body)")
         rigid_body = bodies[0]
     elif rigid_body not in bodies:
-        raise InputError(path, "Name", f"has no rigid body '{rigid_body}' (found {bodies})")
+        same = [b for b in bodies if b.lower() == rigid_body.lower()]
+        if len(same) != 1:
+            raise InputError(path, "Name", f"has no rigid body '{rigid_body}' (found {bodies})")
+        rigid_body = same[0]
 
     def column(kind: str, comp: str) -> int:
         for d in cols:
