@@ -163,11 +163,15 @@ def _choices(names) -> str:
     return ", ".join(names) if len(names) <= 40 else ", ".join(names[:40]) + f", ... ({len(names)} in all)"
 
 
+_PLURAL = {"body": "bodies", "body or geom": "bodies and geoms"}
+
+
 def _check_name(name, valid, source, fld, kind) -> str:
     if not isinstance(name, str):
         raise InputError(source, fld, f"expected a {kind} name, got {name!r}")
     if name not in valid:
-        raise InputError(source, fld, f"{kind} '{name}' not in the model; valid {kind}s: {_choices(valid)}")
+        kinds = _PLURAL.get(kind, kind + "s")
+        raise InputError(source, fld, f"{kind} '{name}' not in the model; valid {kinds}: {_choices(valid)}")
     return name
 
 

@@ -139,6 +139,13 @@ def hand_spec(cfg: HandConfig, visual: bool = True) -> mujoco.MjSpec:
         raise InputError(cfg.path, "palm_body", f"body '{cfg.palm_body}' must be a direct child of the world body")
     if palm.joints:
         raise InputError(cfg.path, "palm_body", f"body '{cfg.palm_body}' must have no joint (the scene adds the wrist)")
+    # physics options belong to the scene: reset the hand file's to MuJoCo's defaults
+    fresh = mujoco.MjSpec().option
+    for attr in [a for a in dir(fresh) if not a.startswith("_")]:
+        try:
+            setattr(spec.option, attr, getattr(fresh, attr))
+        except (AttributeError, TypeError):
+            pass
     # nothing but the hand in the world: no floors, lights or other bodies that would clash in a scene
     for g in list(spec.worldbody.geoms):
         spec.delete(g)
