@@ -212,3 +212,51 @@ def test_hand_config_fields():
     assert wuji.object_scale == {"scissors": 1.0, "screwdriver": 1.0}
     assert wuji.mjcf.is_file() and "aiowuji" in str(wuji.mjcf)
     assert leap.keypoint_indices.tolist() == sorted(leap.keypoint_indices.tolist())
+
+
+@pytest.mark.skipif(not LEAP_URDF.is_file(), reason=f"official LEAP URDF not found at {LEAP_URDF} (set REGRIND_LEAP_URDF)")
+def test_a_hand_config_beside_a_urdf(tmp_path):
+    """A user's hand from a URDF (compiled by MuJoCo): here the official LEAP URDF, whose tip sites
+    (added by the config) must follow regrind's own LEAP MJCF exactly."""
+    tips = {"if_tip": "fingertip", "mf_tip": "fingertip_2", "rf_tip": "fingertip_3", "th_tip": "thumb_fingertip"}
+    order = ["1", "0", "2", "3", "5", "4", "6", "7", "9", "8", "10", "11", "12", "13", "14", "15"]
+    motor = dict(zip(["if_rot", "if_mcp", "if_pip", "if_dip", "mf_rot", "mf_mcp", "mf_pip", "mf_dip", "rf_rot",
+                      "rf_mcp", "rf_pip", "rf_dip", "th_cmc", "th_axl", "th_mcp", "th_ipl"],
+                     [str(i) for i in range(16)], strict=True))
+    (tmp_path / "collision.yaml").write_text(yaml.safe_dump({"geoms": [
+        {"name": f"{s}_col", "body": link, "type": "capsule", "size": [0.009], "tip": True,
+         "fromto": [0, -0.02, 0.015 * (1 if s != "th_tip" else -1), 0, -0.04, 0.015 * (1 if s != "th_tip" else -1)]}
+        for s, link in tips.items()]}))
+    raw = {
+        "name": "leap_urdf", "mjcf": str(LEAP_URDF), "collision": "collision.yaml", "palm_body": "palm_lower",
+        "joints": order, "actuators": {"default": {"kp": 3.0, "kd": 0.1, "force_limit": 0.22}},
+        "default_pose": [0.0] * 16,
+        "sites": [{"name": s, "body": link, "pos": [0.0, -0.048, 0.015] if s != "th_tip" else [0.0, -0.06, -0.015]}
+                  for s, link in tips.items()],
+        "keypoints": [{"human": h, "site": s, "weight": 1.0}
+                      for h, s in zip(["thumb_tip", "index_tip", "middle_tip", "ring_tip"],
+                                      ["th_tip", "if_tip", "mf_tip", "rf_tip"], strict=True)],
+        "fingertip_sites": {"thumb": "th_tip", "index": "if_tip", "middle": "mf_tip", "ring": "rf_tip"},
+        "collision_exclude": [["palm_lower", "mcp_joint"]],
+        "wrist_to_palm": {"pos": [0.1, 0.0, 0.0], "quat": [0.0, 1.0, 0.0, 0.0]},
+        "object_scale": {"scissors": 2.0, "screwdriver": 1.5},
+    }
+    (tmp_path / "hand.yaml").write_text(yaml.safe_dump(raw))
+    cfg = load_hand_config(tmp_path / "hand.yaml")
+    mu = hand_model(cfg)
+    assert mu.nu == 16 and mu.nsite == 4 and mu.body(mu.body_parentid[mu.body("palm_lower").id]).name == "world"
+    ours_cfg = load_hand_config("leap")
+    ours = hand_model(ours_cfg)
+    du, do = mujoco.MjData(mu), mujoco.MjData(ours)
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for _ in range(50):
+        q = rng.uniform(ours_cfg.joint_ranges[:, 0], ours_cfg.joint_ranges[:, 1])
+        for k, j in enumerate(ours_cfg.joints):
+            do.qpos[ours.jnt_qposadr[ours.joint(j).id]] = q[k]
+            du.qpos[mu.jnt_qposadr[mu.joint(motor[j]).id]] = q[k]
+        mujoco.mj_kinematics(mu, du)
+        mujoco.mj_kinematics(ours, do)
+        for s in tips:
+            worst = max(worst, float(np.linalg.norm(du.site_xpos[mu.site(s).id] - do.site_xpos[ours.site(s).id])))
+    assert worst < 1e-6

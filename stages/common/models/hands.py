@@ -55,11 +55,38 @@ PRIMITIVES = {"capsule": mujoco.mjtGeom.mjGEOM_CAPSULE, "sphere": mujoco.mjtGeom
 _SIZE_LEN = {"capsule": 1, "sphere": 1, "box": 3}
 
 
+def _urdf_text(model_path: Path) -> str:
+    """URDF text with MuJoCo compiler options that keep the root link as a (jointless) body."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(model_path).getroot()
+    mj = root.find("mujoco")
+    if mj is None:
+        mj = ET.Element("mujoco")
+        root.insert(0, mj)
+    compiler = mj.find("compiler")
+    if compiler is None:
+        compiler = ET.SubElement(mj, "compiler")
+    compiler.set("fusestatic", "false")  # else the root link (the palm) melts into the world body
+    compiler.set("discardvisual", "true")
+    compiler.set("meshdir", compiler.get("meshdir", str(model_path.parent)))
+    return ET.tostring(root, encoding="unicode")
+
+
 def _load_spec(model_path: Path, source: Path | str) -> mujoco.MjSpec:
+    urdf = model_path.suffix.lower() == ".urdf"
     try:
-        spec = mujoco.MjSpec.from_file(str(model_path))
+        spec = mujoco.MjSpec.from_string(_urdf_text(model_path)) if urdf else mujoco.MjSpec.from_file(str(model_path))
     except Exception as e:  # mujoco raises ValueError with the parser message
         raise InputError(source, "mjcf", f"{model_path}: {str(e).splitlines()[0]}") from None
+    if urdf:  # URDF meshes that are not there are left out: give primitives in the `collision` file
+        for mesh in list(spec.meshes):
+            if not (Path(spec.meshdir) / mesh.file).is_file():
+                for g in list(spec.geoms):
+                    if g.meshname == mesh.name:
+                        spec.delete(g)
+                spec.delete(mesh)
+        return spec
     # mesh and texture paths stay valid wherever the spec is written or attached
     base = model_path.parent
     spec.meshdir = str((base / spec.meshdir).resolve()) if spec.meshdir else str(base)
