@@ -172,7 +172,6 @@ class SceneModel:
                                 bool).reshape(len(self.hand_geoms), len(self.env_geoms))
         self._req = coal.DistanceRequest()
         self._req.enable_signed_distance = True
-        self._req.enable_nearest_points = True
         self._res = coal.DistanceResult()
         self._jacp = np.zeros((3, m.nv))
         self._jacs = np.zeros((len(self.sites), 3, m.nv))

@@ -149,7 +149,7 @@ def detect_phases(task: str, t: np.ndarray, object_pos: np.ndarray, object_quat:
         spin = np.abs(np.sum(w * axis, axis=1))
         win = max(1, int(round(0.1 / dt)))
         fast = spin > USE_SPIN
-        run = np.convolve(fast.astype(float), np.ones(win), "full")[win - 1:win - 1 + T]  # count in [i-win+1, i]
+        run = np.convolve(fast.astype(float), np.ones(win), "full")[:T]  # fast frames in [i - win + 1, i]
         hit = np.nonzero(run[pickup:] >= win)[0]
         if len(hit):
             use = pickup + int(hit[0]) - (win - 1)

@@ -152,7 +152,7 @@ def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.
     return QP(sp.csc_matrix(H), c, G, h, lb, ub, float(r @ r))
 
 
-OSQP_SETTINGS = dict(eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polishing=False, verbose=False)
+OSQP_SETTINGS = dict(eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polishing=False, verbose=False, raise_error=False)
 
 
 def solve_qp(qp: QP, settings: dict | None = None) -> np.ndarray | None:

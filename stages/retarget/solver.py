@@ -42,6 +42,7 @@ class RetargetConfig:
     v_joint: float = 10.0                # hand joint velocity bound [rad/s] (hand.velocity_limit wins)
     margin: float = 0.1                  # pairs closer than this enter the QP [m]
     clearance: float = 5e-4              # the linearised constraints ask phi >= clearance [m]
+    accept_penetration: float = 1e-3     # a step may not end deeper than max(this, current depth) [m]
     penetration_tol: float = 2e-3        # frames deeper than this are flagged [m]
     ftol: float = 1e-4                   # stop when the relative cost decrease is below this
     atol: float = 1e-12                  # ... or the absolute decrease below this
@@ -186,11 +187,13 @@ class InteractionMeshRetargeter:
         cost = self.cost(tasks, lin)
         status, it = ITERATION_LIMIT, 0
         contacts = model.contacts() if cfg.constraints else None
+        pen = contacts.max_penetration if contacts is not None else 0.0
+        radius = self.radius.copy()
         for it in range(1, max_iter + 1):
             ineq = [NonPenetration(contacts, cfg.clearance)] if cfg.constraints else []
+            boxes[1] = TrustRegion(radius)
             t0 = time.perf_counter()
-            qp = build_qp(lin, tasks, boxes, ineq, cfg.damping)
-            dq = solve_qp(qp)
+            dq = solve_qp(build_qp(lin, tasks, boxes, ineq, cfg.damping))
             if dq is None:  # retry without the trust region before giving up on this frame
                 dq = solve_qp(build_qp(lin, tasks, [b for b in boxes if not isinstance(b, TrustRegion)],
                                        ineq, cfg.damping))
@@ -198,16 +201,26 @@ class InteractionMeshRetargeter:
             if dq is None:
                 status = QP_FAILED
                 break
-            q = q + dq
-            lin = self.linearize(q)
-            new_cost = self.cost(tasks, lin)
-            contacts = model.contacts() if cfg.constraints else None
-            pen = contacts.max_penetration if contacts is not None else 0.0
+            q_try = q + dq
+            lin_try = self.linearize(q_try)
+            contacts_try = model.contacts() if cfg.constraints else None
+            pen_try = contacts_try.max_penetration if contacts_try is not None else 0.0
+            if pen_try > max(pen, cfg.accept_penetration):
+                # the linearised constraints were too optimistic: shrink the step, keep the iterate
+                radius = 0.5 * radius
+                if radius.max() < 1e-7:
+                    break
+                self.linearize(q)
+                continue
+            radius = np.minimum(2.0 * radius, self.radius)
+            new_cost = self.cost(tasks, lin_try)
+            q, lin, contacts, pen = q_try, lin_try, contacts_try, pen_try
             improved = cost - new_cost > cfg.ftol * cost + cfg.atol
             cost = new_cost
             if not improved and pen <= cfg.clearance:
                 status = SOLVED
                 break
+        self.model.forward(q)
         if contacts is None:
             contacts = model.contacts(jacobians=False)
         return FrameResult(q=q, status=status, objective=cost, energy=lap.energy(lin.keypoints),

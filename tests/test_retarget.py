@@ -1,0 +1,219 @@
+"""Interaction-mesh retargeting: the analytic skeleton-hand case, Jacobians vs finite differences,
+non-penetration, scaling, phase detection, failure handling."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from stages.common.demo import Demo
+from stages.common.errors import InputError
+from stages.common.geometry import axis_angle_to_quat
+from stages.common.keypoints import OPENPOSE_NAMES
+from stages.common.models.hand_config import load_hand_config
+from stages.retarget.mesh import InteractionMesh, delaunay_edges, laplacian_matrix, neighbor_laplacian
+from stages.retarget.model import SceneModel
+from stages.retarget.pipeline import detect_phases, prepare_inputs
+from stages.retarget.problem import LaplacianTask, Linearization
+from stages.retarget.solver import RetargetConfig, retarget_interaction_mesh
+
+SKEL = Path(__file__).parent / "assets" / "skeleton_hand"
+BOX_HALF = np.array([0.04, 0.03, 0.02])
+BOX_POS = np.array([0.0, 0.0, 0.02])
+
+
+@pytest.fixture(scope="module")
+def skeleton():
+    hand = load_hand_config(SKEL / "hand.yaml")
+    m = mujoco.MjModel.from_xml_path(str(SKEL / "scene_box.xml"))
+    return hand, SceneModel(m, hand)
+
+
+def box_keypoints(n=50, seed=0):
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(-1, 1, (n, 3))
+    ax = rng.integers(0, 3, n)
+    u[np.arange(n), ax] = np.sign(u[np.arange(n), ax])
+    return u * BOX_HALF + BOX_POS
+
+
+def skeleton_demo(sm: SceneModel, T=48, height=0.085, seed=1):
+    """Ground truth: robot (= human skeleton) joint trajectories, palm down above the box."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T) / 120.0
+    q = np.zeros((T, sm.n))
+    q[:, 0] = -0.04 + 0.2 * t
+    q[:, 1] = 0.01 * np.sin(5 * t)
+    q[:, 2] = height + 0.01 * np.sin(4 * t)
+    q[:, 3] = np.pi
+    q[:, 5] = 0.3 * np.sin(2 * t)
+    amp = rng.uniform(-0.35, 0.35, sm.n - 6)
+    ph = rng.uniform(0, 2 * np.pi, sm.n - 6)
+    q[:, 6:] = amp * np.sin(6 * t[:, None] + ph)
+    sm.set_object(BOX_POS, np.array([1.0, 0, 0, 0]))
+    kp = []
+    for i in range(T):
+        sm.forward(q[i])
+        kp.append(sm.keypoints())
+    kp = np.array(kp)
+    order = [OPENPOSE_NAMES.index(n) for n in sm.keypoint_names]
+    kp21 = np.zeros((T, 21, 3))
+    kp21[:, order] = kp
+    return q, kp, kp21
+
+
+def run_skeleton(skeleton, kp, kp21, cfg=None):
+    hand, sm = skeleton
+    T = len(kp)
+    objq = np.broadcast_to(np.r_[BOX_POS, 1.0, 0, 0, 0], (T, 7))
+    okp = np.broadcast_to(box_keypoints(), (T, 50, 3))
+    return retarget_interaction_mesh(sm, hand, objq, None, okp, kp, kp21, cfg or RetargetConfig())
+
+
+def test_skeleton_hand_recovers_the_demo_within_1mm(skeleton):
+    hand, sm = skeleton
+    q, kp, kp21 = skeleton_demo(sm)
+    # ground truth is penetration-free
+    sm.forward(q[0])
+    assert sm.contacts().max_penetration == 0.0
+    res = run_skeleton(skeleton, kp, kp21)
+    err = np.linalg.norm(res.robot_keypoints - kp, axis=-1)
+    assert err.max() < 1e-3, err.max(axis=1)
+    assert res.penetration.max() <= 2e-3
+    assert not res.flagged.any()
+    # wrist pose recovered too (palm frame = human wrist frame for this hand)
+    assert np.abs(res.q[:, :3] - q[:, :3]).max() < 1e-3
+
+
+def test_non_penetration_holds_when_the_demo_pushes_into_the_object(skeleton):
+    hand, sm = skeleton
+    # palm 4.5 cm lower: the human palm goes ~1 cm into the box
+    q, kp, kp21 = skeleton_demo(sm, T=24, height=0.04, seed=3)
+    sm.set_object(BOX_POS, np.array([1.0, 0, 0, 0]))
+    pen_demo = []
+    for i in range(len(q)):
+        sm.forward(q[i])
+        pen_demo.append(sm.contacts().max_penetration)
+    assert max(pen_demo) > 5e-3
+    res = run_skeleton(skeleton, kp, kp21)
+    assert res.penetration.max() <= 2e-3
+    unconstrained = run_skeleton(skeleton, kp, kp21, RetargetConfig(constraints=False))
+    assert unconstrained.penetration.max() > 5e-3
+
+
+def test_laplacian_residual_jacobian_matches_finite_differences(skeleton):
+    hand, sm = skeleton
+    q, kp, kp21 = skeleton_demo(sm, T=2)
+    rng = np.random.default_rng(0)
+    q0 = q[0] + rng.normal(0, 0.05, sm.n)
+    mesh = InteractionMesh(box_keypoints(), kp[0])
+    task = LaplacianTask(mesh, rng.uniform(0.5, 2.0, len(mesh.source)))
+
+    def lin(qq):
+        sm.forward(qq)
+        return Linearization(qq, sm.keypoints(), sm.keypoint_jacobians())
+
+    J = task.jacobian(lin(q0))
+    eps = 1e-6
+    Jfd = np.zeros_like(J)
+    for k in range(sm.n):
+        dq = np.zeros(sm.n)
+        dq[k] = eps
+        Jfd[:, k] = (task.residual(lin(q0 + dq)) - task.residual(lin(q0 - dq))) / (2 * eps)
+    assert np.abs(J - Jfd).max() < 1e-6 * max(1.0, np.abs(Jfd).max())
+
+
+def test_contact_jacobian_matches_finite_differences(skeleton):
+    hand, sm = skeleton
+    q, kp, kp21 = skeleton_demo(sm, T=1, height=0.06)
+    sm.set_object(BOX_POS, np.array([1.0, 0, 0, 0]))
+    sm.forward(q[0])
+    c = sm.contacts()
+    assert len(c.phi) > 5
+    eps = 1e-6
+    checked = 0
+    for i in np.argsort(c.phi)[:4]:
+        for k in (0, 2, 4, 8, 20):
+            vals = []
+            for s in (1, -1):
+                dq = np.zeros(sm.n)
+                dq[k] = s * eps
+                sm.forward(q[0] + dq)
+                c2 = sm.contacts()
+                j = np.nonzero((c2.pairs == c.pairs[i]).all(1))[0][0]
+                vals.append(c2.phi[j])
+            fd = (vals[0] - vals[1]) / (2 * eps)
+            assert abs(fd - c.jac[i, k]) < 1e-4, (i, k, fd, c.jac[i, k])
+            checked += 1
+    assert checked == 20
+
+
+def test_laplacian_matches_definition():
+    rng = np.random.default_rng(2)
+    P = rng.normal(size=(30, 3))
+    L = neighbor_laplacian(P)
+    assert np.allclose(L, laplacian_matrix(30, delaunay_edges(P)))
+    e = delaunay_edges(P)
+    for i in (0, 7, 29):
+        nb = np.r_[e[e[:, 0] == i, 1], e[e[:, 1] == i, 0]]
+        assert np.allclose((L @ P)[i], P[i] - P[nb].mean(0))
+    # Laplacian coordinates are invariant to translation
+    assert np.allclose(L @ (P + [1, 2, 3]), L @ P)
+
+
+def _demo(T=30, rate=30.0, task="scissors"):
+    t = np.arange(T) / rate
+    kp = np.tile(np.linspace(0, 0.1, 21)[:, None] * [1, 0.5, 0.2], (T, 1, 1)) + [0.3, 0.1, 0.05]
+    return Demo(t=t, object_pos=np.tile([0.3, 0.1, 0.01], (T, 1)), object_quat=np.tile([1.0, 0, 0, 0], (T, 1)),
+                rate_hz=rate, source="test", hand_keypoints=kp, object_joint=np.zeros(T), task=task)
+
+
+class _Obj:
+    hinge = None
+
+    def keypoints_world(self, pos, quat, joint=None):
+        return np.asarray(pos)[..., None, :] + np.zeros((50, 3))
+
+
+def test_prepare_inputs_scales_about_the_table_pivot(skeleton):
+    hand, _ = skeleton
+    d = _demo()
+    inp = prepare_inputs(d, _Obj(), hand, scale=2.0)
+    assert len(inp.t) == int((d.t[-1] - d.t[0]) * 120) + 1
+    assert np.allclose(inp.pivot, [0.3, 0.1, 0.0])
+    # object at z 0.01 -> 0.02 (table stays at z = 0), xy fixed; keypoints scaled about the pivot
+    assert np.allclose(inp.object_qpos[:, :3], [0.3, 0.1, 0.02])
+    src = d.hand_keypoints[0, 4]
+    assert np.allclose(inp.human_keypoints21[0, 4], inp.pivot + 2.0 * (src - inp.pivot))
+
+
+def test_nan_hand_keypoints_are_an_error_naming_the_frames(skeleton):
+    hand, _ = skeleton
+    d = _demo()
+    d.hand_keypoints[5, 8] = np.nan
+    with pytest.raises(InputError, match=r"NaN.*: 1[6-9]|NaN.*: 2[0-4]"):
+        prepare_inputs(d, _Obj(), hand, scale=1.0)
+
+
+def test_phase_detection():
+    T, rate = 240, 120.0
+    t = np.arange(T) / rate
+    pos = np.tile([0.0, 0.0, 0.01], (T, 1))
+    pos[60:, 2] += np.linspace(0, 0.1, T - 60)          # lifted from frame 60: > 1 cm at frame 60 + 18
+    quat = np.tile([1.0, 0, 0, 0], (T, 1))
+    joint = np.zeros(T)
+    joint[150:] = np.linspace(0, 0.8, T - 150)           # opens from frame 150: > 0.1 rad at 150 + 12
+    p, u = detect_phases("scissors", t, pos, quat, joint)
+    assert p == 78 and u == 162
+    # screwdriver: tip turned down (body -y along +z) then spun about its axis at 3 rad/s from frame 180
+    tilt = axis_angle_to_quat(np.array([np.pi / 2, 0, 0]))
+    spin = np.where(t > 1.5, 3.0 * (t - 1.5), 0.0)
+    from stages.common.geometry import quat_mul
+
+    q = np.array([quat_mul(tilt, axis_angle_to_quat(np.array([0, s, 0]))) for s in spin])
+    p, u = detect_phases("screwdriver", t, pos, q, None)
+    assert p == 78
+    assert 179 <= u <= 182
