@@ -1,0 +1,395 @@
+"""Task-hand scenes: hand on a floating 6-DoF wrist + object + table, one MJCF per pair.
+
+    scene = build_scene("scissors", "leap")      # at the pair's object scale (hand.yaml object_scale)
+    m = scene.mj_model(); qpos = scene.default_qpos()
+    scene.write("runs/scissors-leap/scene.xml")  # the same file loads in MuJoCo, MJX, Pinocchio, Coal
+
+Layout (fixed, see the common conventions):
+- world: table (collision plane ``table`` at z = 0 with a visual box ``table_visual`` below it);
+- wrist chain world -> ``wrist_link_tx`` -> ... -> ``wrist_link_rz`` bodies with slide joints wrist_tx/ty/tz
+  (world axes) then hinges wrist_rx/ry/rz (R = Rx Ry Rz); the hand's palm body is attached to the
+  last link, so the wrist qpos is the palm pose in the world (position, xyz Euler chain);
+- the hand's joints in hand.yaml order (names as in hand.yaml: the hand is attached without prefix);
+- the object: free joint ``object_free`` then, for the scissors, hinge ``object_hinge``;
+- qpos = [wrist 6, hand J, object 7 (pos, quat wxyz), hinge (0/1)]; qvel = [6, J, 6, (0/1)];
+- actuators: 6 wrist position actuators (named after their joints), then the hand's.
+
+MJX settings: primitives only (capsules, spheres, boxes, one plane), the hand config's excluded
+body pairs plus collision bits so the hand never collides with itself except fingertip-fingertip,
+the two scissors halves never collide with each other, contacts bounded by the custom numerics
+``max_contact_points`` / ``max_geom_pairs``; Newton solver with few iterations, implicitfast,
+timestep 1/120 s.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from stages.common.errors import InputError
+from stages.common.models.hand_config import HandConfig, load_hand_config
+from stages.common.models.objects import FREE_JOINT, HINGE_JOINT, N_KEYPOINTS, ObjectModel, add_object, keypoint_site, load_object
+
+WRIST_JOINTS = ("wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz")
+TIMESTEP = 1.0 / 120.0
+TABLE_GEOM = "table"
+TABLE_HALF_EXTENTS = (0.6, 0.6, 0.02)  # [m] of the visual table box (its top face at z = 0)
+# position servos of the floating wrist: kp [N/m | N m/rad], kv [N s/m | N m s/rad], force limit,
+# joint armature (reflected inertia of the arm that would carry the hand), ctrl range
+WRIST_SLIDE = dict(kp=2000.0, kv=80.0, force=25.0, armature=0.5, ctrl=((-0.6, 0.6), (-0.6, 0.6), (-0.1, 0.8)))
+WRIST_HINGE = dict(kp=60.0, kv=2.0, force=4.0, armature=0.005, ctrl=(-np.pi, np.pi))
+WRIST_LINK_MASS = 0.01  # [kg] of each intermediate wrist link (MuJoCo needs mass on moving bodies)
+MJX_NUMERICS = {"max_contact_points": 32, "max_geom_pairs": 24}
+SOLVER = dict(iterations=4, ls_iterations=8)
+DEFAULT_WRIST_CLEARANCE = 0.08  # [m] lowest hand geom above the table in default_qpos
+
+
+@dataclass
+class Scene:
+    """One task-hand scene. Names index the compiled model; ids are MuJoCo geom/site ids."""
+
+    task: str
+    hand: str
+    cfg: HandConfig
+    obj: ObjectModel
+    spec: mujoco.MjSpec = field(repr=False)
+
+    @property
+    def object_scale(self) -> float:
+        return self.obj.scale
+
+    @cached_property
+    def xml(self) -> str:
+        """The scene MJCF with absolute asset paths."""
+        return self.spec.to_xml()
+
+    def mj_model(self) -> mujoco.MjModel:
+        """A fresh compiled model (from the XML, so identical to what every reader of the file gets)."""
+        return mujoco.MjModel.from_xml_string(self.xml)
+
+    @cached_property
+    def model(self) -> mujoco.MjModel:
+        """A compiled model shared by this scene's helpers (do not modify)."""
+        return self.mj_model()
+
+    def write(self, path: str | Path) -> Path:
+        """Write the MJCF; mesh paths are made relative to the file when they share a root."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        xml = relative_mesh_paths(self.xml, path.parent.resolve())
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(xml)
+        os.replace(tmp, path)
+        return path
+
+    # ---- layout ----
+    @property
+    def num_hand_joints(self) -> int:
+        return len(self.cfg.joints)
+
+    @property
+    def has_hinge(self) -> bool:
+        return self.obj.hinge is not None
+
+    @property
+    def qpos_wrist(self) -> slice:
+        return slice(0, 6)
+
+    @property
+    def qpos_hand(self) -> slice:
+        return slice(6, 6 + self.num_hand_joints)
+
+    @property
+    def qpos_object(self) -> slice:
+        """Object free joint: pos (3) then quat wxyz (4)."""
+        return slice(6 + self.num_hand_joints, 13 + self.num_hand_joints)
+
+    @property
+    def qpos_hinge(self) -> slice:
+        """Scissors hinge angle (an empty slice for the screwdriver)."""
+        j = 13 + self.num_hand_joints
+        return slice(j, j + int(self.has_hinge))
+
+    @property
+    def qvel_wrist(self) -> slice:
+        return slice(0, 6)
+
+    @property
+    def qvel_hand(self) -> slice:
+        return slice(6, 6 + self.num_hand_joints)
+
+    @property
+    def qvel_object(self) -> slice:
+        """Object free joint velocity, MuJoCo convention: linear (world) then angular (body)."""
+        return slice(6 + self.num_hand_joints, 12 + self.num_hand_joints)
+
+    @property
+    def qvel_hinge(self) -> slice:
+        j = 12 + self.num_hand_joints
+        return slice(j, j + int(self.has_hinge))
+
+    @property
+    def nq(self) -> int:
+        return 13 + self.num_hand_joints + int(self.has_hinge)
+
+    @property
+    def nv(self) -> int:
+        return 12 + self.num_hand_joints + int(self.has_hinge)
+
+    @property
+    def nu(self) -> int:
+        return 6 + self.num_hand_joints
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Scalar joints of the robot (wrist + hand), actuator order."""
+        return WRIST_JOINTS + tuple(self.cfg.joints)
+
+    # ---- names and ids ----
+    @property
+    def hand_keypoint_sites(self) -> tuple[str, ...]:
+        return self.cfg.keypoint_sites
+
+    @property
+    def object_keypoint_sites(self) -> tuple[str, ...]:
+        return tuple(keypoint_site(i) for i in range(N_KEYPOINTS))
+
+    @property
+    def keypoint_sites(self) -> tuple[str, ...]:
+        """Hand keypoint sites (hand.yaml order) then the 50 object keypoint sites."""
+        return self.hand_keypoint_sites + self.object_keypoint_sites
+
+    @property
+    def fingertip_sites(self) -> dict[str, str]:
+        return dict(self.cfg.fingertip_sites)
+
+    def site_ids(self, names) -> np.ndarray:
+        m = self.model
+        return np.array([m.site(n).id for n in names], dtype=np.int64)
+
+    @cached_property
+    def hand_geoms(self) -> np.ndarray:
+        """Collision geoms of the hand (wrist links and below)."""
+        m = self.model
+        root = m.body(wrist_link(WRIST_JOINTS[0])).id
+        return np.array([g for g in range(m.ngeom) if _collides(m, g) and _under(m, m.geom_bodyid[g], root)], dtype=np.int64)
+
+    @cached_property
+    def object_geoms(self) -> np.ndarray:
+        m = self.model
+        root = m.body(self.obj.parts[0]).id
+        return np.array([g for g in range(m.ngeom) if _collides(m, g) and _under(m, m.geom_bodyid[g], root)], dtype=np.int64)
+
+    @cached_property
+    def table_geom(self) -> int:
+        return int(self.model.geom(TABLE_GEOM).id)
+
+    @cached_property
+    def excluded_body_pairs(self) -> set[tuple[int, int]]:
+        """Body-id pairs (sorted) that never collide: the model's excludes."""
+        m = self.model
+        out = set()
+        for i in range(m.nexclude):
+            a, b = sorted(divmod(int(m.exclude_signature[i]), 1 << 16))
+            out.add((a, b))
+        return out
+
+    def hand_object_pairs(self, include_table: bool = True) -> np.ndarray:
+        """(P, 2) geom-id pairs [hand geom, object-or-table geom] that MuJoCo may collide."""
+        m = self.model
+        others = list(self.object_geoms) + ([self.table_geom] if include_table else [])
+        pairs = [(a, b) for a in self.hand_geoms for b in others if can_collide(m, a, b, self.excluded_body_pairs)]
+        return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+    # ---- configurations ----
+    def default_qpos(self) -> np.ndarray:
+        """Object lying on the table (body z up) at the origin, hand open in its default pose,
+        palm unrotated above the object with its lowest geom DEFAULT_WRIST_CLEARANCE above the table."""
+        m = self.model
+        q = np.zeros(self.nq)
+        q[self.qpos_hand] = self.cfg.default_pose
+        pos, quat = self.obj.default_pose()
+        q[self.qpos_object] = np.r_[pos, quat]
+        d = mujoco.MjData(m)
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        low = min(_geom_lowest_z(m, d, g) for g in self.hand_geoms)
+        q[2] = DEFAULT_WRIST_CLEARANCE - low
+        return q
+
+    def default_ctrl(self) -> np.ndarray:
+        return self.default_qpos()[: self.nu].copy()
+
+
+def wrist_link(joint: str) -> str:
+    """Body carrying wrist joint ``joint`` (names differ from the joints': Pinocchio frames are
+    looked up by name)."""
+    return joint.replace("wrist_", "wrist_link_")
+
+
+def _collides(m: mujoco.MjModel, g: int) -> bool:
+    return bool(m.geom_contype[g] or m.geom_conaffinity[g])
+
+
+def _under(m: mujoco.MjModel, body: int, root: int) -> bool:
+    while body > 0:
+        if body == root:
+            return True
+        body = m.body_parentid[body]
+    return False
+
+
+def can_collide(m: mujoco.MjModel, g1: int, g2: int, excluded: set | None = None) -> bool:
+    """MuJoCo's contact filter: collision bits, same body, parent-child (filterparent) and excludes."""
+    b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
+    if not ((m.geom_contype[g1] & m.geom_conaffinity[g2]) or (m.geom_contype[g2] & m.geom_conaffinity[g1])):
+        return False
+    if b1 == b2:
+        return False
+    w1, w2 = m.body_weldid[b1], m.body_weldid[b2]
+    if w1 == w2:
+        return False
+    if not (m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT):
+        p1, p2 = m.body_weldid[m.body_parentid[w1]], m.body_weldid[m.body_parentid[w2]]
+        if (p1 == w2 or p2 == w1) and w1 != 0 and w2 != 0:
+            return False
+    if excluded is not None and tuple(sorted((int(b1), int(b2)))) in excluded:
+        return False
+    return True
+
+
+def _geom_lowest_z(m: mujoco.MjModel, d: mujoco.MjData, g: int) -> float:
+    R = d.geom_xmat[g].reshape(3, 3)
+    s = m.geom_size[g]
+    t = m.geom_type[g]
+    z = d.geom_xpos[g][2]
+    if t == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return z - s[0]
+    if t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return z - s[0] - abs(R[2, 2]) * s[1]
+    if t == mujoco.mjtGeom.mjGEOM_BOX:
+        return z - float(np.abs(R[2]) @ s)
+    return z - m.geom_rbound[g]
+
+
+def relative_mesh_paths(xml: str, base: Path) -> str:
+    """Rewrite absolute mesh/texture ``file=`` paths as paths relative to ``base`` where both lie
+    under one top-level folder (so a scene written inside the repository stays portable)."""
+    import re
+
+    def rel(mt):
+        p = mt.group(2)
+        if os.path.isabs(p):
+            parts_p, parts_b = Path(p).parts, base.parts
+            if len(parts_p) > 1 and len(parts_b) > 1 and parts_p[1] == parts_b[1]:
+                p = os.path.relpath(p, base)
+        return f'{mt.group(1)}"{p}"'
+
+    return re.sub(r'(\bfile=)"([^"]*)"', rel, xml)
+
+
+def _absolute_assets(spec: mujoco.MjSpec) -> None:
+    """Make every mesh/texture file path absolute (resolved against the spec's dirs)."""
+    for m in spec.meshes:
+        if m.file and not os.path.isabs(m.file):
+            m.file = str((Path(spec.meshdir or ".") / m.file).resolve())
+    for t in spec.textures:
+        if t.file and not os.path.isabs(t.file):
+            t.file = str((Path(spec.texturedir or ".") / t.file).resolve())
+
+
+def _wrist(spec: mujoco.MjSpec):
+    """The 6-DoF wrist chain; returns the last link (the palm's mount)."""
+    parent = spec.worldbody
+    for k, name in enumerate(WRIST_JOINTS):
+        b = parent.add_body(name=wrist_link(name))
+        b.explicitinertial = True
+        # a nonzero ipos: MjSpec.to_xml drops an <inertial> whose pos is exactly zero
+        b.mass, b.inertia, b.ipos = WRIST_LINK_MASS, [1e-6, 1e-6, 1e-6], [0.0, 0.0, 1e-9]
+        axis = np.eye(3)[k % 3]
+        slide = k < 3
+        j = b.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE if slide else mujoco.mjtJoint.mjJNT_HINGE,
+                        axis=axis, armature=(WRIST_SLIDE if slide else WRIST_HINGE)["armature"],
+                        limited=mujoco.mjtLimited.mjLIMITED_FALSE)
+        del j
+        parent = b
+    for k, name in enumerate(WRIST_JOINTS):
+        p = WRIST_SLIDE if k < 3 else WRIST_HINGE
+        act = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_position(kp=p["kp"], kv=p["kv"])
+        act.ctrlrange = list(p["ctrl"][k] if k < 3 else p["ctrl"])
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        act.forcerange = [-p["force"], p["force"]]
+        act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    return parent
+
+
+def build_scene(task: str, hand: str | Path | HandConfig, visual: bool = True) -> Scene:
+    """Compose the task-hand scene. ``visual=False`` leaves out mesh visuals (physics only)."""
+    from stages.common.models.hand_config import TASKS
+    from stages.common.models.hands import OBJECT_CONAFFINITY, OBJECT_CONTYPE, WORLD_CONAFFINITY, WORLD_CONTYPE, hand_spec
+
+    if task not in TASKS:
+        raise InputError(None, "task", f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
+    cfg = hand if isinstance(hand, HandConfig) else load_hand_config(hand)
+    obj = load_object(task, cfg.object_scale[task])
+
+    spec = mujoco.MjSpec()
+    spec.modelname = f"{task}_{cfg.name}"
+    spec.compiler.degree = False
+    o = spec.option
+    o.timestep = TIMESTEP
+    o.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    o.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    o.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    o.iterations, o.ls_iterations = SOLVER["iterations"], SOLVER["ls_iterations"]
+    o.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+    for k, v in MJX_NUMERICS.items():
+        spec.add_numeric(name=k, data=[float(v)])
+    spec.visual.global_.offwidth, spec.visual.global_.offheight = 1280, 720
+
+    wb = spec.worldbody
+    wb.add_geom(name=TABLE_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[TABLE_HALF_EXTENTS[0], TABLE_HALF_EXTENTS[1], 0.01],
+                contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY, condim=3, friction=[0.6, 0.005, 0.0001],
+                rgba=[0.55, 0.45, 0.35, 1], group=3)
+    wb.add_geom(name="table_visual", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(TABLE_HALF_EXTENTS),
+                pos=[0, 0, -TABLE_HALF_EXTENTS[2]], contype=0, conaffinity=0, group=1, rgba=[0.55, 0.45, 0.35, 1])
+    wb.add_light(name="top", pos=[0, 0, 1.5], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+
+    mount = _wrist(spec)
+    child = hand_spec(cfg)
+    _absolute_assets(child)
+    if not visual:
+        _strip_visual(child)
+    frame = mount.add_frame()
+    frame.attach_body(child.body(cfg.palm_body), "", "")
+
+    add_object(spec, obj, visual=visual)
+    for g in spec.geoms:
+        if g.parent.name in obj.parts and (g.contype or g.conaffinity):
+            g.contype, g.conaffinity = OBJECT_CONTYPE, OBJECT_CONAFFINITY
+    # every collision geom named (Pinocchio/Coal objects are matched to MuJoCo geoms by name)
+    for k, g in enumerate(spec.geoms):
+        if (g.contype or g.conaffinity) and not g.name:
+            g.name = f"{g.parent.name}_collision{k}"
+    _absolute_assets(spec)
+    try:
+        spec.compile()
+    except Exception as e:
+        raise InputError(cfg.path, None, f"scene {task}-{cfg.name} does not compile: {str(e).splitlines()[0]}") from None
+    return Scene(task, cfg.name, cfg, obj, spec)
+
+
+def _strip_visual(spec: mujoco.MjSpec) -> None:
+    for g in list(spec.geoms):
+        if g.type == mujoco.mjtGeom.mjGEOM_MESH and not (g.contype or g.conaffinity):
+            spec.delete(g)
+    used = {g.meshname for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH}
+    for m in list(spec.meshes):
+        if m.name not in used:
+            spec.delete(m)
