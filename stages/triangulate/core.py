@@ -312,6 +312,17 @@ def triangulate_points(
     return X, inliers & good[:, None], err
 
 
+def triangulate_chunked(xy, conf, cameras, config, rng, prior=None, chunk: int = 2048):
+    """`triangulate_points` over blocks of ``chunk`` points (the working set stays in cache)."""
+    N, C = conf.shape
+    X, inl = np.full((N, 3), np.nan), np.zeros((N, C), bool)
+    for a in range(0, N, chunk):
+        b = min(a + chunk, N)
+        X[a:b], inl[a:b], _ = triangulate_points(xy[a:b], conf[a:b], cameras, config, rng,
+                                                 None if prior is None else prior[a:b])
+    return X, inl
+
+
 def temporal_prior(X: np.ndarray, reliable: np.ndarray, max_frames: int) -> np.ndarray:
     """(T, K, 3) points, (T, K) reliable mask -> (T, K, 3) prediction of every point from the
     nearest reliable frames at or before and at or after it (within ``max_frames``): linear
@@ -422,8 +433,8 @@ def triangulate(uvc: np.ndarray, cameras: Sequence[Camera], config: Triangulatio
     T, C, K, _ = uvc.shape
     xy = undistort_detections(uvc, cameras)
     conf = uvc[..., 2]
-    X, inl, _ = triangulate_points(xy.transpose(0, 2, 1, 3).reshape(T * K, C, 2),
-                                   conf.transpose(0, 2, 1).reshape(T * K, C), cameras, config, rng)
+    X, inl = triangulate_chunked(xy.transpose(0, 2, 1, 3).reshape(T * K, C, 2),
+                                 conf.transpose(0, 2, 1).reshape(T * K, C), cameras, config, rng)
     X = X.reshape(T, K, 3)
     inl = inl.reshape(T, K, C)
     if config.temporal_check:
@@ -437,7 +448,7 @@ def triangulate(uvc: np.ndarray, cameras: Sequence[Camera], config: Triangulatio
             sel = np.flatnonzero(redo.ravel())
             xs = xy.transpose(0, 2, 1, 3).reshape(T * K, C, 2)[sel]
             cs = conf.transpose(0, 2, 1).reshape(T * K, C)[sel]
-            Xr, inr, _ = triangulate_points(xs, cs, cameras, config, rng, prior=prior.reshape(-1, 3)[sel])
+            Xr, inr = triangulate_chunked(xs, cs, cameras, config, rng, prior=prior.reshape(-1, 3)[sel])
             X.reshape(-1, 3)[sel] = Xr
             inl.reshape(-1, C)[sel] = inr
     inliers = inl.transpose(0, 2, 1)                              # (T, C, K)
