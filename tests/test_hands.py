@@ -185,6 +185,8 @@ def _write(tmp_path, edit) -> Path:
         (lambda r: r.update(mjcf="pkg:no_such_pkg_xyz/a.xml"), "mjcf", ["no_such_pkg_xyz", "not installed"]),
         (lambda r: r.update(mjcf="missing.xml"), "mjcf", ["not found"]),
         (lambda r: r.update(colour="red"), "colour", ["unknown field"]),
+        (lambda r: r["object_scale"].update(hammer=1.0), "object_scale.hammer", ["unknown key", "scissors"]),
+        (lambda r: r["fingertip_sites"].pop("thumb"), "fingertip_sites.thumb", ["missing"]),
     ],
 )
 def test_malformed_hand_config_fails_with_one_clear_line(tmp_path, edit, field, words):

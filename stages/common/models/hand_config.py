@@ -175,6 +175,32 @@ def _check_name(name, valid, source, fld, kind) -> str:
     return name
 
 
+def read_yaml_mapping(path: Path) -> dict:
+    """A YAML file whose top level is a mapping; any problem -> one-line InputError."""
+    if not Path(path).is_file():
+        raise InputError(path, None, "file not found")
+    try:
+        raw = yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as e:
+        raise InputError(path, None, f"not valid YAML: {str(e).splitlines()[0]}") from None
+    if not isinstance(raw, dict):
+        raise InputError(path, None, "expected a mapping at the top level")
+    return raw
+
+
+def _keyed(value, required, allowed, source, fld) -> dict:
+    """A mapping that must hold every `required` key and only `allowed` keys."""
+    if not isinstance(value, dict):
+        raise InputError(source, fld, f"expected a mapping with keys {', '.join(required)}")
+    for key in required:
+        if key not in value:
+            raise InputError(source, f"{fld}.{key}", "missing")
+    for key in value:
+        if key not in allowed:
+            raise InputError(source, f"{fld}.{key}", f"unknown key; valid: {', '.join(allowed)}")
+    return value
+
+
 def find_hand_yaml(name_or_path: str | Path) -> Path:
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.is_file():
@@ -191,14 +217,7 @@ def find_hand_yaml(name_or_path: str | Path) -> Path:
 def load_hand_config(name_or_path: str | Path) -> HandConfig:
     """Load and validate a hand config by hand name (folder under assets/hands) or yaml path."""
     path = find_hand_yaml(name_or_path)
-    if not path.is_file():
-        raise InputError(path, None, "file not found")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise InputError(path, None, f"not valid YAML: {str(e).splitlines()[0]}") from None
-    if not isinstance(raw, dict):
-        raise InputError(path, None, "expected a mapping of hand config fields")
+    raw = read_yaml_mapping(path)
     for key in REQUIRED:
         if key not in raw:
             raise InputError(path, key, "missing required field")
@@ -287,15 +306,8 @@ def load_hand_config(name_or_path: str | Path) -> HandConfig:
     if len(set(humans)) != len(humans):
         raise InputError(path, "keypoints", "a human keypoint is listed twice")
 
-    tips = raw["fingertip_sites"]
-    if not isinstance(tips, dict):
-        raise InputError(path, "fingertip_sites", f"expected a mapping with keys {', '.join(FINGERTIPS_REQUIRED)}")
-    for f in FINGERTIPS_REQUIRED:
-        if f not in tips:
-            raise InputError(path, f"fingertip_sites.{f}", "missing")
+    tips = _keyed(raw["fingertip_sites"], FINGERTIPS_REQUIRED, FINGERTIPS_ALLOWED, path, "fingertip_sites")
     for f, s in tips.items():
-        if f not in FINGERTIPS_ALLOWED:
-            raise InputError(path, f"fingertip_sites.{f}", f"unknown finger; valid: {', '.join(FINGERTIPS_ALLOWED)}")
         _check_name(s, site_names, path, f"fingertip_sites.{f}", "site")
 
     excl = raw["collision_exclude"]
@@ -318,15 +330,7 @@ def load_hand_config(name_or_path: str | Path) -> HandConfig:
     if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
         raise InputError(path, "wrist_to_palm.quat", f"expected a unit quaternion, norm is {np.linalg.norm(quat):.6g}")
 
-    scale = raw["object_scale"]
-    if not isinstance(scale, dict):
-        raise InputError(path, "object_scale", f"expected a mapping {{{', '.join(TASKS)}}}")
-    for t in TASKS:
-        if t not in scale:
-            raise InputError(path, f"object_scale.{t}", "missing")
-    for t in scale:
-        if t not in TASKS:
-            raise InputError(path, f"object_scale.{t}", f"unknown object; valid: {', '.join(TASKS)}")
+    scale = _keyed(raw["object_scale"], TASKS, TASKS, path, "object_scale")
     object_scale = {t: _num(scale[t], path, f"object_scale.{t}", lo=1e-3) for t in TASKS}
 
     return HandConfig(

@@ -40,10 +40,9 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-import yaml
 
 from stages.common.errors import InputError
-from stages.common.models.hand_config import HandConfig
+from stages.common.models.hand_config import HandConfig, read_yaml_mapping
 
 COLLISION_BITS = {"hand": 1, "object": 2, "world": 4, "fingertip": 8}
 HAND_CONTYPE, HAND_CONAFFINITY = 1, 2 | 4
@@ -103,11 +102,8 @@ def _compile(spec: mujoco.MjSpec, source: Path | str, fld: str = "mjcf") -> mujo
 
 def load_collision(path: Path) -> list[dict]:
     """Read and check a collision-primitive file; returns its geom entries."""
-    try:
-        raw = yaml.safe_load(Path(path).read_text())
-    except yaml.YAMLError as e:
-        raise InputError(path, None, f"not valid YAML: {str(e).splitlines()[0]}") from None
-    if not isinstance(raw, dict) or not isinstance(raw.get("geoms"), list):
+    raw = read_yaml_mapping(Path(path))
+    if not isinstance(raw.get("geoms"), list):
         raise InputError(path, "geoms", "expected a list of primitive geoms")
     out = []
     for i, g in enumerate(raw["geoms"]):
