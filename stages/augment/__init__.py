@@ -1,0 +1,1 @@
+"""regrind-augment: sample augmented references (the env's per-episode augmentation, offline)."""

@@ -1,0 +1,11 @@
+"""MJX tracking environment: a residual policy tracks a retargeted (and augmented) reference.
+
+Import path stays light (jax, numpy, mujoco, mjx, brax, ml_collections): the GPU benchmark
+machine has nothing else. Modules:
+
+- ``config``: ``default_config(task, hand)`` (ml_collections ConfigDict), optional YAML overrides;
+- ``reference``: the reference arrays the env indexes (``load_reference``, ``synthetic_reference``);
+- ``augmentation``: per-episode trajectory augmentation (also used by ``regrind-augment``);
+- ``reward``, ``success``, ``curriculum``, ``observation``, ``randomize``: pure JAX pieces;
+- ``tracking``: ``TrackingEnv`` (brax ``Env``) and ``wrap_for_training``.
+"""

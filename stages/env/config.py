@@ -1,0 +1,107 @@
+"""One environment config per task-hand pair: ``default_config(task, hand)`` -> ml_collections
+ConfigDict. A user edits a copy in code or puts overrides in ``stages/env/configs/<task>-<hand>.yaml``
+(a nested mapping with the same keys) and calls ``load_config(task, hand)``.
+
+Units: SI; angles in rad; curriculum thresholds in env steps (control steps per env).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from ml_collections import ConfigDict
+
+from . import curriculum, reward
+
+TASKS = ("scissors", "screwdriver")
+HANDS = ("leap", "wuji")
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+
+
+def default_config(task: str, hand: str) -> ConfigDict:
+    if task not in TASKS:
+        raise ValueError(f"task '{task}': expected one of {TASKS}")
+    if hand not in HANDS:
+        raise ValueError(f"hand '{hand}': expected one of {HANDS}")
+    leap = hand == "leap"
+    c = ConfigDict()
+    c.task, c.hand = task, hand
+    c.object_scale = {"leap": {"scissors": 2.0, "screwdriver": 1.5}, "wuji": {"scissors": 1.0, "screwdriver": 1.0}}[hand][task]
+
+    c.sim = ConfigDict(dict(
+        dt=1.0 / 120.0, decimation=4, episode_steps=270,
+        solver_iterations=4, ls_iterations=8,  # MJX solver budget per substep
+        # custom numerics bounding MJX collision work per geom-type group; None keeps the scene's
+        max_contact_points=None, max_geom_pairs=None,
+        simplify_collisions=False,  # True: only robot-object, robot-table, object-table pairs collide
+    ), type_safe=False)
+    # residual action: q_target = q_ref(t) + alpha * a (per DoF); a in [-1, 1] nominally
+    c.action = ConfigDict(dict(alpha_wrist_pos=0.04, alpha_wrist_rot=0.25, alpha_finger=0.3 if leap else 0.25,
+                               clip=2.0))
+    table = {k: {"shaping": v[0], "scale": v[1], "weight": v[2]} for k, v in reward.REWARD_TABLE.items()}
+    if not leap:
+        table["action_l2"]["weight"] = 0.5
+    c.reward = ConfigDict(dict(terms=table, early_termination=reward.EARLY_TERMINATION))
+    c.termination = ConfigDict(dict(
+        workspace_min=[-0.6, -0.6, -0.1], workspace_max=[0.6, 0.6, 1.0],  # object position box [m]
+        hand_object_distance=0.5, keypoint_error=0.15,
+        fingertip_table_force=10.0 if not leap else -1.0,  # N; < 0 disables (WUJI only)
+    ))
+    c.rsi = ConfigDict(dict(enabled=True, min_remaining_steps=30, robot_qpos_noise=0.01, wrist_pos_noise=0.005,
+                            object_pos_noise=0.002, object_rot_noise=0.02))
+    c.augment = ConfigDict(dict(enabled=True, max_dxy=0.05, max_dpsi=float(np.deg2rad(30.0))))
+    if task == "scissors":
+        com = [0.025, 0.01, 0.005] if leap else [0.012, 0.005, 0.002]
+        geom_scale = None if leap else {"xy": [1.0, 1.05], "z": [0.95, 1.0]}
+    else:
+        com = [0.005, 0.03, 0.005] if leap else [0.005, 0.02, 0.005]
+        geom_scale = None if leap else {"xy": [1.0, 1.05], "z": [1.0, 1.0]}
+    c.randomize = ConfigDict(dict(
+        enabled=True,
+        object_com=com,  # +- per body axis [m]
+        object_geom_scale=geom_scale,  # None or {xy: [lo, hi], z: [lo, hi]}
+        friction_robot=[0.7, 1.3] if leap else [0.5, 1.5],
+        friction_other=[0.5, 1.5],  # table and object
+        mass_robot=[0.95, 1.05], mass_object=[0.8, 1.2],  # inertia scaled with mass
+        kp=[0.9, 1.1], kd=[0.9, 1.1],
+        finger_offset=0.03 if leap else 0.0,  # +- rad on the finger targets (LEAP calibration error)
+    ), type_safe=False)
+    c.curriculum = ConfigDict(dict(
+        time_scale=1.0,  # thresholds x time_scale (< 1: faster ramps)
+        gravity_steps=list(curriculum.GRAVITY_STEPS), gravity_min=list(curriculum.GRAVITY_MIN),
+        gravity_max=list(curriculum.GRAVITY_MAX),
+        push_start=130_000, push_full=170_000, push_lin_vel=0.5, push_ang_vel=1.0, push_interval=[1.0, 5.0],
+    ))
+    c.obs = ConfigDict(dict(pos_noise=0.002, rot_noise=0.02, joint_noise=0.02, max_lag=2))
+    c.success = ConfigDict(dict(scissors_height=0.05, scissors_blade_dot=0.7, scissors_sweep=float(np.deg2rad(20.0)),
+                                screwdriver_upright_dot=0.9, screwdriver_spin=float(2 * np.pi)))
+    return c
+
+
+def load_config(task: str, hand: str, path: str | Path | None = None) -> ConfigDict:
+    """Default config with YAML overrides from ``path`` or ``configs/<task>-<hand>.yaml`` if present."""
+    c = default_config(task, hand)
+    p = Path(path) if path is not None else CONFIG_DIR / f"{task}-{hand}.yaml"
+    if p.exists():
+        import yaml  # only when overrides exist (the GPU image may lack pyyaml)
+
+        over = yaml.safe_load(p.read_text()) or {}
+        c = apply_overrides(c, over)
+    return c
+
+
+def apply_overrides(c: ConfigDict, over: dict) -> ConfigDict:
+    c = ConfigDict(c.to_dict(), type_safe=False)
+
+    def rec(node, d, where):
+        for k, v in d.items():
+            if k not in node:
+                raise KeyError(f"config override '{where}{k}': no such key")
+            if isinstance(v, dict) and isinstance(node[k], ConfigDict):
+                rec(node[k], v, f"{where}{k}.")
+            else:
+                node[k] = v
+
+    rec(c, over, "")
+    return c

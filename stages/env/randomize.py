@@ -1,0 +1,135 @@
+"""Domain randomisation as pure functions of (model, rng).
+
+``sample(rng, base, spec, cfg)`` draws one env's physical parameters (a dict of mjx.Model fields);
+``apply(model, params)`` puts them into a model; ``randomize(model, rng, spec, cfg)`` is the brax
+``randomization_fn`` form: rng of shape (N, 2) -> (model with batched fields, in_axes).
+
+The tracking env does NOT rely on brax's per-slot ``randomization_fn`` (sampled once for the
+whole run): it draws ``sample`` again at every reset and keeps the parameters in ``state.info``.
+
+Ranges (config ``randomize``): object CoM offset (uniform +- per body axis), object geometry
+scale (x, y share one factor so the hinged half scales consistently; capsule radii and lengths
+follow the scaled geom axes), friction (robot vs table+object), mass x factor with inertia x the
+same factor, per-actuator kp (gainprm[0] and biasprm[1] = -kp together) and kd (biasprm[2] and
+the joint's damping), and finger target offsets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "actuator_gainprm", "actuator_biasprm",
+          "dof_damping", "geom_size", "geom_pos", "geom_rbound")
+
+
+@dataclass(frozen=True)
+class Spec:
+    """Static index sets (numpy) for randomisation, from the MjModel and scene layout."""
+
+    robot_bodies: np.ndarray
+    object_bodies: np.ndarray
+    robot_geoms: np.ndarray
+    other_geoms: np.ndarray  # table + object collision geoms
+    object_geoms: np.ndarray  # object collision geoms (scaled)
+    object_geom_type: np.ndarray
+    object_geom_R: np.ndarray  # (G, 3, 3) geom axes in their body frame
+    act_dof: np.ndarray  # (nu,) dof of each actuator's joint
+    finger_act: np.ndarray  # (nu,) bool
+
+
+def make_spec(m: mujoco.MjModel, layout) -> Spec:
+    coll = (m.geom_contype | m.geom_conaffinity) > 0
+    robot_geoms = np.array([g for g in layout.robot_geoms if coll[g]], dtype=int)
+    obj_geoms = np.array([g for g in layout.object_geoms if coll[g] and m.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH],
+                         dtype=int)
+    other = np.concatenate([layout.table_geoms, obj_geoms]).astype(int)
+    R = np.zeros((len(obj_geoms), 3, 3))
+    for i, g in enumerate(obj_geoms):
+        mujoco.mju_quat2Mat(R[i].reshape(-1), m.geom_quat[g])
+    act_dof = np.array([m.jnt_dofadr[m.actuator_trnid[a, 0]] for a in range(m.nu)], dtype=int)
+    finger = np.arange(m.nu) >= 6
+    return Spec(np.asarray(layout.robot_bodies, int), np.asarray(layout.object_bodies, int), robot_geoms, other,
+                obj_geoms, m.geom_type[obj_geoms].copy(), R, act_dof, finger)
+
+
+def base_params(model) -> dict:
+    return {k: getattr(model, k) for k in FIELDS}
+
+
+def _u(key, shape, lo, hi):
+    return jax.random.uniform(key, shape, minval=lo, maxval=hi)
+
+
+def sample(rng, base: dict, spec: Spec, cfg) -> dict:
+    """One env's randomised model fields, plus ``finger_offset`` (nu,) for the env's targets."""
+    ks = jax.random.split(rng, 10)
+    p = dict(base)
+    # masses, inertia with the same factor
+    mass = base["body_mass"]
+    f = jnp.ones_like(mass)
+    f = f.at[spec.robot_bodies].set(_u(ks[0], (len(spec.robot_bodies),), *cfg.mass_robot))
+    f = f.at[spec.object_bodies].set(_u(ks[1], (len(spec.object_bodies),), *cfg.mass_object))
+    p["body_mass"] = mass * f
+    p["body_inertia"] = base["body_inertia"] * f[:, None]
+    com = jnp.asarray(cfg.object_com, jnp.float32)
+    off = _u(ks[2], (len(spec.object_bodies), 3), -com, com)
+    p["body_ipos"] = base["body_ipos"].at[spec.object_bodies].add(off)
+    # friction (sliding coefficient)
+    fr = base["geom_friction"]
+    fr = fr.at[spec.robot_geoms, 0].multiply(_u(ks[3], (len(spec.robot_geoms),), *cfg.friction_robot))
+    fr = fr.at[spec.other_geoms, 0].multiply(_u(ks[4], (len(spec.other_geoms),), *cfg.friction_other))
+    p["geom_friction"] = fr
+    # actuator gains: kp in gainprm[:, 0] and biasprm[:, 1] = -kp; kd in biasprm[:, 2] and dof damping
+    nu = base["actuator_gainprm"].shape[0]
+    kp_f = _u(ks[5], (nu,), *cfg.kp)
+    kd_f = _u(ks[6], (nu,), *cfg.kd)
+    kp = base["actuator_gainprm"][:, 0] * kp_f
+    p["actuator_gainprm"] = base["actuator_gainprm"].at[:, 0].set(kp)
+    p["actuator_biasprm"] = base["actuator_biasprm"].at[:, 1].set(-kp).at[:, 2].multiply(kd_f)
+    p["dof_damping"] = base["dof_damping"].at[spec.act_dof].multiply(kd_f)
+    # object geometry scale
+    gs = cfg.object_geom_scale
+    if gs is not None and len(spec.object_geoms):
+        sxy = _u(ks[7], (), *gs["xy"])
+        sz = _u(ks[8], (), *gs["z"])
+        s = jnp.stack([sxy, sxy, sz])
+        R = jnp.asarray(spec.object_geom_R, jnp.float32)
+        fax = jnp.linalg.norm(s[None, :, None] * R, axis=1)  # (G, 3): stretch of each geom axis
+        t = spec.object_geom_type
+        size = base["geom_size"][spec.object_geoms]
+        is_box = jnp.asarray((t == mujoco.mjtGeom.mjGEOM_BOX) | (t == mujoco.mjtGeom.mjGEOM_ELLIPSOID))[:, None]
+        is_sph = jnp.asarray(t == mujoco.mjtGeom.mjGEOM_SPHERE)[:, None]
+        line = jnp.stack([fax[:, :2].mean(1), fax[:, 2], jnp.ones(len(t))], -1)  # capsule / cylinder
+        sph = jnp.repeat(fax.mean(1, keepdims=True), 3, axis=1)
+        fsize = jnp.where(is_box, fax, jnp.where(is_sph, sph, line))
+        p["geom_size"] = base["geom_size"].at[spec.object_geoms].set(size * fsize)
+        p["geom_pos"] = base["geom_pos"].at[spec.object_geoms].multiply(s)
+        p["geom_rbound"] = base["geom_rbound"].at[spec.object_geoms].multiply(fax.max(1) * 1.01)
+    p["finger_offset"] = jnp.where(jnp.asarray(spec.finger_act),
+                                   _u(ks[9], (nu,), -cfg.finger_offset, cfg.finger_offset), 0.0)
+    return p
+
+
+def nominal(base: dict, nu: int) -> dict:
+    p = dict(base)
+    p["finger_offset"] = jnp.zeros(nu)
+    return p
+
+
+def apply(model, params: dict):
+    return model.replace(**{k: params[k] for k in FIELDS if k in params})
+
+
+def randomize(model, rng, spec: Spec, cfg):
+    """brax ``randomization_fn``: rng (N, 2) -> (model with batched fields, in_axes)."""
+    base = base_params(model)
+    batched = jax.vmap(lambda k: sample(k, base, spec, cfg))(rng)
+    model_v = apply(model, batched)
+    in_axes = jax.tree_util.tree_map(lambda x: None, model)
+    in_axes = in_axes.replace(**{k: 0 for k in FIELDS})
+    return model_v, in_axes

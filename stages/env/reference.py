@@ -1,0 +1,297 @@
+"""The reference the env tracks: per-frame arrays at 120 Hz plus the scene's layout facts.
+
+Built with numpy + MuJoCo only (``np.load`` of ``reference.npz``; no artifact library, so this
+runs on a bare GPU machine), then handed to the env as a pytree of jnp arrays.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from .augmentation import WristChain
+
+FRAME_FIELDS = ("qpos", "wrist_pos", "wrist_quat", "joint_pos", "object_pos", "object_quat", "object_joint",
+                "object_keypoints", "object_lin_vel", "object_ang_vel")
+
+
+class Reference(NamedTuple):
+    """``frames`` maps each of FRAME_FIELDS to a (T, ...) array; times in seconds."""
+
+    frames: dict
+    t: jnp.ndarray
+    t_pickup: jnp.ndarray
+    t_use: jnp.ndarray
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.t.shape[0])
+
+    def frame(self, i) -> dict:
+        return {k: v[i] for k, v in self.frames.items()}
+
+
+@dataclass(frozen=True)
+class SceneLayout:
+    """Where things are in a scene's qpos / bodies (static ints, numpy constants)."""
+
+    nq: int
+    nv: int
+    nu: int
+    num_hand: int
+    object_qadr: int  # free joint qpos address (pos 3, quat 4)
+    object_dofadr: int
+    hinge_qadr: int  # -1 if rigid
+    object_body: int
+    object_top_body: int  # -1 if rigid
+    palm_body: int
+    robot_bodies: np.ndarray
+    object_bodies: np.ndarray
+    table_geoms: np.ndarray
+    object_geoms: np.ndarray
+    robot_geoms: np.ndarray
+    fingertip_sites: np.ndarray
+    fingertip_geoms: np.ndarray
+    chain: WristChain
+
+
+def scene_layout(m: mujoco.MjModel, palm_body: str | None = None, fingertip_sites=None) -> SceneLayout:
+    def jid(name):
+        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        return int(i)
+
+    free = jid("object_free")
+    if free < 0:
+        raise ValueError("scene has no 'object_free' joint")
+    hinge = jid("object_hinge")
+    obj_body = int(m.jnt_bodyid[free])
+    top = int(m.jnt_bodyid[hinge]) if hinge >= 0 else -1
+    if palm_body is not None:
+        palm = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, palm_body)
+    else:  # the hand's root body: the one child of the last wrist link (else that link)
+        last = int(m.jnt_bodyid[jid("wrist_rz")])
+        kids = [b for b in range(m.nbody) if m.body_parentid[b] == last and b != last]
+        palm = kids[0] if len(kids) == 1 else last
+    object_bodies = np.array([b for b in range(1, m.nbody) if m.body_rootid[b] == m.body_rootid[obj_body]])
+    robot_bodies = np.array([b for b in range(1, m.nbody) if m.body_rootid[b] == m.body_rootid[palm]])
+    geom_body = m.geom_bodyid
+    object_geoms = np.where(np.isin(geom_body, object_bodies))[0]
+    robot_geoms = np.where(np.isin(geom_body, robot_bodies))[0]
+    static = ~np.isin(geom_body, np.concatenate([object_bodies, robot_bodies]))
+    table_geoms = np.where(static & ((m.geom_contype | m.geom_conaffinity) > 0))[0]
+    if fingertip_sites is None:
+        fingertip_sites = [m.site(i).name for i in range(m.nsite) if "tip" in m.site(i).name]
+    sites = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s) for s in fingertip_sites], dtype=int)
+    sites = sites[sites >= 0]
+    tip_bodies = m.site_bodyid[sites] if len(sites) else np.zeros(0, int)
+    fingertip_geoms = np.where(np.isin(geom_body, tip_bodies) & ((m.geom_contype | m.geom_conaffinity) > 0))[0]
+    wrist = [jid(n) for n in ("wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz")]
+    if min(wrist) < 0:
+        raise ValueError("scene lacks the floating wrist joints wrist_tx..wrist_rz")
+    return SceneLayout(
+        nq=m.nq, nv=m.nv, nu=m.nu, num_hand=int(m.jnt_qposadr[free]) - 6, object_qadr=int(m.jnt_qposadr[free]),
+        object_dofadr=int(m.jnt_dofadr[free]), hinge_qadr=int(m.jnt_qposadr[hinge]) if hinge >= 0 else -1,
+        object_body=obj_body, object_top_body=top, palm_body=int(palm), robot_bodies=robot_bodies,
+        object_bodies=object_bodies, table_geoms=table_geoms, object_geoms=object_geoms, robot_geoms=robot_geoms,
+        fingertip_sites=sites, fingertip_geoms=fingertip_geoms, chain=wrist_chain(m, wrist, int(palm)),
+    )
+
+
+def wrist_chain(m: mujoco.MjModel, wrist_joints, palm: int) -> WristChain:
+    """Fit the wrist chain constants from MuJoCo kinematics at the zero wrist pose."""
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    d.qpos[[m.jnt_qposadr[j] for j in wrist_joints]] = 0.0
+    mujoco.mj_kinematics(m, d)
+    R0 = np.stack([d.xaxis[j] for j in wrist_joints[:3]], axis=1)
+    m0 = d.xanchor[wrist_joints[3]].copy()
+    # slides translate the hinge anchor: anchor(t) = anchor(0) + R0 t; palm = anchor + R0 Rxyz p_off
+    p_palm = d.xpos[palm].copy()
+    R_palm = d.xmat[palm].reshape(3, 3).copy()
+    return WristChain(jnp.asarray(m0), jnp.asarray(R0), jnp.asarray(R0.T @ (p_palm - m0)), jnp.asarray(R0.T @ R_palm))
+
+
+# --------------------------------------------------------------------------------------------
+# reference arrays
+
+
+def read_reference_npz(path: str | Path) -> tuple[dict, dict]:
+    """(arrays, meta) of a reference.npz, with numpy only (no schema validation)."""
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    header = json.loads(str(arrays.pop("__header__"))) if "__header__" in arrays else {}
+    return arrays, header.get("meta", {})
+
+
+def object_velocities(t: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World linear and angular velocity by central differences (omega = 2 qdot q^*)."""
+    q = np.array(quat, dtype=np.float64)
+    for i in range(1, len(q)):  # sign continuity
+        if np.dot(q[i], q[i - 1]) < 0:
+            q[i] = -q[i]
+    if len(t) < 2:
+        return np.zeros_like(pos), np.zeros_like(pos)
+    v = np.gradient(pos, t, axis=0)
+    qd = np.gradient(q, t, axis=0)
+    w, x, y, z = q.T
+    conj = np.stack([w, -x, -y, -z], -1)
+    aw, ax, ay, az = qd.T
+    bw, bx, by, bz = conj.T
+    vec = np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                    aw * by - ax * bz + ay * bw + az * bx,
+                    aw * bz + ax * by - ay * bx + az * bw], -1)
+    return v, 2.0 * vec
+
+
+def from_arrays(arrays: dict, meta: dict, layout: SceneLayout) -> Reference:
+    t = np.asarray(arrays["t"], dtype=np.float64)
+    qpos = np.asarray(arrays["qpos"], dtype=np.float64)
+    if qpos.shape[1] != layout.nq:
+        raise ValueError(f"reference qpos has {qpos.shape[1]} columns, the scene has nq = {layout.nq}")
+    lin, ang = object_velocities(t, arrays["object_pos"], arrays["object_quat"])
+    frames = {
+        "qpos": qpos,
+        "wrist_pos": arrays["wrist_pos"],
+        "wrist_quat": arrays["wrist_quat"],
+        "joint_pos": arrays["joint_pos"],
+        "object_pos": arrays["object_pos"],
+        "object_quat": arrays["object_quat"],
+        "object_joint": arrays["object_joint"],
+        "object_keypoints": arrays["object_keypoints"],
+        "object_lin_vel": lin,
+        "object_ang_vel": ang,
+    }
+    frames = {k: jnp.asarray(np.asarray(v, dtype=np.float32)) for k, v in frames.items()}
+    pick = int(meta.get("pickup_index", 0))
+    use = int(meta.get("use_index", len(t) - 1))
+    t0 = t[0]
+    return Reference(frames, jnp.asarray(t - t0, dtype=jnp.float32), jnp.float32(t[pick] - t0),
+                     jnp.float32(t[max(use, pick)] - t0))
+
+
+def infer_keypoint_parts(arrays: dict, layout: SceneLayout) -> tuple[np.ndarray, np.ndarray]:
+    """Local keypoint coordinates (50, 3) and part (0 root, 1 hinged top half) from a reference:
+    each point is expressed in the root frame and in the top frame over all frames; the frame in
+    which it stays put is its part."""
+    p = np.asarray(arrays["object_pos"])
+    R = _quat_to_mat_np(np.asarray(arrays["object_quat"]))
+    kp = np.asarray(arrays["object_keypoints"])
+    loc0 = np.einsum("tji,tkj->tki", R, kp - p[:, None])
+    if layout.hinge_qadr < 0:
+        return loc0.mean(0), np.zeros(kp.shape[1], dtype=np.int32)
+    th = np.asarray(arrays["object_joint"])
+    c, s = np.cos(-th), np.sin(-th)
+    loc1 = np.stack([c[:, None] * loc0[..., 0] - s[:, None] * loc0[..., 1],
+                     s[:, None] * loc0[..., 0] + c[:, None] * loc0[..., 1], loc0[..., 2]], -1)
+    var0 = loc0.var(0).sum(-1)
+    var1 = loc1.var(0).sum(-1)
+    part = (var1 < var0).astype(np.int32)
+    local = np.where(part[:, None] == 1, loc1.mean(0), loc0.mean(0))
+    return local, part
+
+
+def object_keypoints_world(local, part, pos, quat, theta):
+    """World keypoints (..., 50, 3) of an object pose; hinged points rotate by theta about body z."""
+    from . import jmath
+
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    top = jnp.stack([c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1], local[:, 2]], -1)
+    loc = jnp.where(part[:, None] == 1, top, local)
+    R = jmath.quat_to_mat(quat)
+    return jnp.einsum("ij,kj->ki", R, loc) + pos
+
+
+def _quat_to_mat_np(q):
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def keypoints_from_sites(m: mujoco.MjModel, layout: SceneLayout, n: int = 50):
+    """Object keypoints (local (n, 3), part (n,)) from the scene's ``object_kp_XX`` sites, or None."""
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"object_kp_{i:02d}") for i in range(n)]
+    if min(ids) < 0:
+        return None
+    ids = np.array(ids)
+    body = m.site_bodyid[ids]
+    part = (body == layout.object_top_body).astype(np.int32)
+    if not np.all((body == layout.object_body) | (body == layout.object_top_body)):
+        return None
+    return m.site_pos[ids].copy(), part
+
+
+def object_keypoints_local(m: mujoco.MjModel, layout: SceneLayout, n: int = 50):
+    """The scene's keypoint sites, else stand-ins from the collision geoms."""
+    kp = keypoints_from_sites(m, layout, n)
+    return kp if kp is not None else default_keypoints_local(m, layout, n)
+
+
+def default_keypoints_local(m: mujoco.MjModel, layout: SceneLayout, n: int = 50) -> tuple[np.ndarray, np.ndarray]:
+    """Stand-in keypoints when the object asset's are not at hand: points spread over the object's
+    collision geoms' bounding boxes (deterministic), in their part's body frame."""
+    pts, parts = [], []
+    geoms = [g for g in layout.object_geoms]
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)] + [[0, 0, 0]], float)
+    for g in geoms:
+        b = int(m.geom_bodyid[g])
+        half = m.geom_aabb[g][3:]
+        R = _quat_to_mat_np(m.geom_quat[g])
+        for sgn in signs:
+            local = m.geom_pos[g] + R @ (m.geom_aabb[g][:3] + sgn * half)
+            if b == layout.object_top_body:
+                parts.append(1)
+            else:
+                parts.append(0)
+                local = local if b == layout.object_body else m.body_pos[b] + _quat_to_mat_np(m.body_quat[b]) @ local
+            pts.append(local)
+    pts, parts = np.array(pts), np.array(parts, dtype=np.int32)
+    idx = np.arange(n) % len(pts)
+    return pts[idx], parts[idx]
+
+
+def synthetic_reference(m: mujoco.MjModel, layout: SceneLayout, num_frames: int = 120, rate_hz: float = 120.0,
+                        keypoints: tuple[np.ndarray, np.ndarray] | None = None, qpos: np.ndarray | None = None,
+                        settle_steps: int = 0) -> tuple[dict, dict]:
+    """A reference (arrays, meta) satisfying the reference schema's fields the env reads, holding the
+    scene's default pose (``qpos0`` or ``qpos``) still; with ``settle_steps`` the pose is first
+    simulated under the wrist/hand position controllers so the object rests on the table."""
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0 if qpos is None else qpos
+    if settle_steps:
+        d.ctrl[:] = d.qpos[:m.nu]
+        for _ in range(settle_steps):
+            mujoco.mj_step(m, d)
+        d.qvel[:] = 0
+    mujoco.mj_kinematics(m, d)
+    local, part = keypoints if keypoints is not None else object_keypoints_local(m, layout)
+    oa = layout.object_qadr
+    pos, quat = d.qpos[oa:oa + 3].copy(), d.qpos[oa + 3:oa + 7].copy()
+    theta = float(d.qpos[layout.hinge_qadr]) if layout.hinge_qadr >= 0 else 0.0
+    kp = np.asarray(object_keypoints_world(jnp.asarray(local), jnp.asarray(part), jnp.asarray(pos),
+                                           jnp.asarray(quat), theta))
+    T = num_frames
+    rep = lambda x: np.repeat(np.asarray(x, np.float64)[None], T, axis=0)  # noqa: E731
+    arrays = {
+        "t": np.arange(T) / rate_hz,
+        "qpos": rep(d.qpos),
+        "wrist_qpos": rep(d.qpos[:6]),
+        "wrist_pos": rep(d.xpos[layout.palm_body]),
+        "wrist_quat": rep(d.xquat[layout.palm_body]),
+        "joint_pos": rep(d.qpos[6:oa]),
+        "object_pos": rep(pos),
+        "object_quat": rep(quat),
+        "object_joint": np.full(T, theta),
+        "object_keypoints": rep(kp),
+    }
+    meta = {"rate_hz": rate_hz, "pickup_index": T // 3, "use_index": 2 * T // 3}
+    return arrays, meta

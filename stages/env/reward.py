@@ -1,0 +1,62 @@
+"""Tracking reward: sum_k w_k phi_k(e_k) with phi_lin(e; s) = exp(-e/s), phi_sq(c; s) = exp(-c/s^2),
+plus a penalty for early termination (terminated before the demo's end)."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+# term -> (shaping, scale s, weight); the config copies this table (per-pair edits there)
+REWARD_TABLE = {
+    "object_keypoints": ("lin", 0.02, 1.5),
+    "object_lin_vel": ("sq", 1.0, 1.0),
+    "object_ang_vel": ("sq", 3.14, 1.0),
+    "wrist_pos": ("lin", 0.02, 0.05),
+    "wrist_rot": ("lin", 0.2, 0.05),
+    "action_l2": ("sq", 1.0, 0.0),  # 0.5 for WUJI
+    "action_rate": ("sq", 0.5, 1.0),
+    "action_oob": ("lin", 1.0, 1.0),
+}
+EARLY_TERMINATION = -10.0
+
+
+def phi_lin(e, s):
+    return jnp.exp(-e / s)
+
+
+def phi_sq(c, s):
+    return jnp.exp(-c / (s * s))
+
+
+def errors(obj_kp, obj_kp_ref, v, v_ref, w, w_ref, wrist_pos, wrist_pos_ref, wrist_rot_err, action, last_action):
+    """The error / cost of each reward term (see REWARD_TABLE)."""
+    return {
+        "object_keypoints": jnp.mean(jnp.linalg.norm(obj_kp - obj_kp_ref, axis=-1), axis=-1),
+        "object_lin_vel": jnp.sum((v - v_ref) ** 2, axis=-1),
+        "object_ang_vel": jnp.sum((w - w_ref) ** 2, axis=-1),
+        "wrist_pos": jnp.linalg.norm(wrist_pos - wrist_pos_ref, axis=-1),
+        "wrist_rot": wrist_rot_err,
+        "action_l2": jnp.mean(action ** 2, axis=-1),
+        "action_rate": jnp.mean((action - last_action) ** 2, axis=-1),
+        "action_oob": jnp.sum(jnp.maximum(jnp.abs(action) - 1.0, 0.0), axis=-1),
+    }
+
+
+def terms(errs: dict, table: dict) -> dict:
+    """Weighted shaped terms w_k phi_k(e_k); ``table`` maps term -> {shaping, scale, weight}."""
+    out = {}
+    for k, spec in table.items():
+        shaping, s, wgt = _spec(spec)
+        phi = phi_lin if shaping == "lin" else phi_sq
+        out[k] = wgt * phi(errs[k], s)
+    return out
+
+
+def total(errs: dict, table: dict, early_terminated, early_termination=EARLY_TERMINATION):
+    t = terms(errs, table)
+    return sum(t.values()) + early_termination * early_terminated.astype(jnp.float32), t
+
+
+def _spec(spec):
+    if isinstance(spec, (tuple, list)):
+        return spec
+    return spec["shaping"], spec["scale"], spec["weight"]
