@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import mujoco
@@ -119,8 +120,13 @@ def test_hand_attaches_under_a_floating_wrist(hand):
     wrist.add_freejoint(name="wrist_free")
     parent.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5, 0.5, 0.01], pos=[0, 0, -0.01],
                               contype=4, conaffinity=3)
-    wrist.add_frame().attach_body(hand_spec(cfg).body(cfg.palm_body), "hand/", "")
-    sm = parent.compile()
+    parent.option.timestep = 1 / 120
+    child = hand_spec(cfg, options_from=parent)
+    assert child.option.timestep == parent.option.timestep
+    wrist.add_frame().attach_body(child.body(cfg.palm_body), "hand/", "")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no attach conflicts
+        sm = parent.compile()
     assert sm.nu == m.nu and sm.nq == 7 + m.nq and sm.nsite == m.nsite
     assert sm.actuator(0).name == f"hand/{cfg.joints[0]}"
     assert sm.nexclude == m.nexclude

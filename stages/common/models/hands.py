@@ -150,11 +150,13 @@ def model_names(model_path: Path, source: Path | str, collision: Path | None = N
     return _model_names_cached(str(model_path), str(source), str(collision) if collision else None)
 
 
-def hand_spec(cfg: HandConfig, visual: bool = True) -> mujoco.MjSpec:
+def hand_spec(cfg: HandConfig, visual: bool = True, options_from: mujoco.MjSpec | None = None) -> mujoco.MjSpec:
     """The hand alone as an MjSpec, ready to compile or to attach to a scene (see module doc).
 
     visual=False drops every geom that does not collide (visual meshes and primitives) and the
-    meshes they used: a lighter model for MJX and for batch kinematics.
+    meshes they used: a lighter model for MJX and for batch kinematics (bodies keep their explicit
+    inertials; both shipped hands have them). The hand file's physics options are replaced by
+    MuJoCo's defaults, or by those of `options_from` (the scene spec: no attach-conflict warnings).
     """
     spec = _load_spec(cfg.mjcf, cfg.path)
     palm = spec.body(cfg.palm_body)
@@ -162,8 +164,8 @@ def hand_spec(cfg: HandConfig, visual: bool = True) -> mujoco.MjSpec:
         raise InputError(cfg.path, "palm_body", f"body '{cfg.palm_body}' must be a direct child of the world body")
     if palm.joints:
         raise InputError(cfg.path, "palm_body", f"body '{cfg.palm_body}' must have no joint (the scene adds the wrist)")
-    # physics options belong to the scene: reset the hand file's to MuJoCo's defaults
-    fresh = mujoco.MjSpec().option
+    # physics options belong to the scene: reset the hand file's to MuJoCo's defaults or the scene's
+    fresh = (options_from or mujoco.MjSpec()).option
     for attr in [a for a in dir(fresh) if not a.startswith("_")]:
         try:
             setattr(spec.option, attr, getattr(fresh, attr))
