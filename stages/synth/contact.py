@@ -50,13 +50,17 @@ class SurfaceField:
         P, N = np.concatenate(pts), np.concatenate(nrm)
         return cls(P, N, cKDTree(P))
 
-    def signed_distance(self, pts: np.ndarray) -> np.ndarray:
-        """(..., 3) points in the part frame -> (...) signed distance [m], positive outside."""
+    def signed_distance(self, pts: np.ndarray, max_distance: float = np.inf) -> np.ndarray:
+        """(..., 3) points in the part frame -> (...) signed distance [m], positive outside;
+        points farther than ``max_distance`` get ``max_distance`` (a much faster query)."""
         pts = np.asarray(pts, dtype=np.float64)
         flat = pts.reshape(-1, 3)
-        d, i = self.tree.query(flat)
+        d, i = self.tree.query(flat, distance_upper_bound=max_distance)
+        far = ~np.isfinite(d)
+        i = np.where(far, 0, i)
         side = np.einsum("ij,ij->i", flat - self.points[i], self.normals[i])
-        return np.where(side < 0, -d, d).reshape(pts.shape[:-1])
+        out = np.where(far, max_distance, np.where(side < 0, -d, d))
+        return out.reshape(pts.shape[:-1])
 
 
 class ObjectField:
@@ -66,21 +70,35 @@ class ObjectField:
     def __init__(self, obj: ObjectModel, spacing: float = 0.0006):
         self.obj = obj
         meshes = obj.visual_meshes()
-        # one field per mesh (meshes of a part may overlap; the union's distance is the minimum)
-        self.fields = [(k, SurfaceField.from_meshes([m], spacing, seed=j))
-                       for k, p in enumerate(obj.parts) for j, m in enumerate(meshes[p])]
+        # one sample set per part; samples of a mesh buried inside another mesh of the same part
+        # are dropped, so the nearest sample is always on the union's surface
+        self.fields = []
+        for k, p in enumerate(obj.parts):
+            per_mesh = [SurfaceField.from_meshes([m], spacing, seed=j) for j, m in enumerate(meshes[p])]
+            P, N = [], []
+            for j, f in enumerate(per_mesh):
+                keep = np.ones(len(f.points), dtype=bool)
+                for jj, g in enumerate(per_mesh):
+                    if jj != j:
+                        keep &= g.signed_distance(f.points) > -1e-5
+                P.append(f.points[keep])
+                N.append(f.normals[keep])
+            P, N = np.concatenate(P), np.concatenate(N)
+            self.fields.append((k, SurfaceField(P, N, cKDTree(P))))
 
     def part_frames(self, pos, quat, joint=None) -> tuple[np.ndarray, np.ndarray]:
         pp, pq = self.obj.part_poses(pos, quat, joint)
         return pp, quat_to_mat(pq)                                   # (P, 3), (P, 3, 3)
 
-    def signed_distance(self, pts: np.ndarray, pos, quat, joint=None, per_part: bool = False) -> np.ndarray:
-        """World points (N, 3) -> (N,) signed distance to the object (or (P, N) per part)."""
+    def signed_distance(self, pts: np.ndarray, pos, quat, joint=None, per_part: bool = False,
+                        max_distance: float = 0.05) -> np.ndarray:
+        """World points (N, 3) -> (N,) signed distance to the object (or (P, N) per part);
+        distances beyond ``max_distance`` [m] are reported as ``max_distance``."""
         pp, R = self.part_frames(pos, quat, joint)
         pts = np.asarray(pts, dtype=np.float64)
         d = np.full((len(pp), len(pts)), np.inf)
         for k, f in self.fields:
-            d[k] = np.minimum(d[k], f.signed_distance((pts - pp[k]) @ R[k]))
+            d[k] = np.minimum(d[k], f.signed_distance((pts - pp[k]) @ R[k], max_distance))
         return d if per_part else d.min(axis=0)
 
 

@@ -119,15 +119,17 @@ def default_hand(scale: float = 1.0) -> HandModel:
 def _rot_abd(a: np.ndarray) -> np.ndarray:
     """(...,) -> (..., 3, 3): rotation about local z by a (x towards y)."""
     c, s = np.cos(a), np.sin(a)
-    z, o = np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+    R = np.zeros(np.shape(a) + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
+    return R
 
 
 def _rot_flex(a: np.ndarray) -> np.ndarray:
     """(...,) -> (..., 3, 3): rotation about local -y by a (x towards z)."""
     c, s = np.cos(a), np.sin(a)
-    z, o = np.zeros_like(a), np.ones_like(a)
-    return np.stack([np.stack([c, z, -s], -1), np.stack([z, o, z], -1), np.stack([s, z, c], -1)], -2)
+    R = np.zeros(np.shape(a) + (3, 3))
+    R[..., 0, 0], R[..., 0, 2], R[..., 2, 0], R[..., 2, 2], R[..., 1, 1] = c, -s, s, c, 1.0
+    return R
 
 
 def forward_local(q: np.ndarray, model: HandModel | None = None) -> np.ndarray:
@@ -157,13 +159,13 @@ def forward(R_wrist: np.ndarray, p_wrist: np.ndarray, q: np.ndarray, model: Hand
     return np.einsum("...ij,...kj->...ki", np.asarray(R_wrist, float), local) + np.asarray(p_wrist, float)[..., None, :]
 
 
-def bone_points(kp: np.ndarray, per_bone: int = 4) -> np.ndarray:
-    """Points along every finger bone's centre line (MCP/CMC..tip; not the palm), including the
-    keypoints: (..., 21, 3) -> (..., 5 * 3 * per_bone + 5, 3)."""
+def bone_points(kp: np.ndarray, per_bone: int = 4, fingers: tuple[str, ...] = FINGERS) -> np.ndarray:
+    """Points along the finger bones' centre lines (MCP/CMC..tip; not the palm), including the
+    keypoints: (..., 21, 3) -> (..., len(fingers) * (3 * per_bone + 1), 3)."""
     kp = np.asarray(kp)
     pts = []
     s = np.arange(per_bone) / per_bone
-    for name in FINGERS:
+    for name in fingers:
         idx = FINGER_KEYPOINTS[name]
         for a, b in zip(idx[:-1], idx[1:]):
             pa, pb = kp[..., a, :], kp[..., b, :]
