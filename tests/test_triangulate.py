@@ -238,3 +238,26 @@ def test_cli_bad_input_one_line_nothing_written(tmp_path, rig, truth, case, matc
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: ") and match in lines[0], r.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo.mcap"]
+
+
+def test_on_a_synth_capture(tmp_path):
+    """The whole front end: regrind-synth capture -> regrind-ingest -> triangulation, against the
+    capture's ground truth (the issue's target, on the project's own synthetic hand)."""
+    synth = pytest.importorskip("stages.synth.cli")
+    ingest = pytest.importorskip("stages.ingest.cli")
+    cap, demo = tmp_path / "capture", tmp_path / "demo.mcap"
+    runner = CliRunner()
+    r = runner.invoke(synth.main, ["--task", "scissors", "--seed", "3", "--out", str(cap), "--duration", "3",
+                                   "--no-preview", "--quiet"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(ingest.main, ["capture", str(cap), "--out", str(demo)])
+    assert r.exit_code == 0, r.output
+    out = tmp_path / "demo3d.mcap"
+    r = runner.invoke(main, [str(demo), "--out", str(out), "--no-plot"])
+    assert r.exit_code == 0, r.output
+    gt = read_demo(cap / "ground_truth.mcap")
+    d = read_demo(out)
+    assert np.allclose(gt.t, d.t, atol=1e-5)
+    e = np.linalg.norm(d.hand_keypoints - gt.hand_keypoints, axis=-1) * 1e3
+    assert np.isfinite(e).mean() > 0.98
+    assert np.nanmedian(e) <= 3.0 and np.nanpercentile(e, 95) <= 8.0
