@@ -170,10 +170,15 @@ class SceneModel:
                     excl.add((gb, ga))
         self.allowed = np.array([[(int(h), int(e)) not in excl for e in self.env_geoms] for h in self.hand_geoms],
                                 bool).reshape(len(self.hand_geoms), len(self.env_geoms))
+        et = np.array([int(m.geom_type[g]) for g in self.env_geoms], int)
+        self._env_box = np.nonzero(et == int(mujoco.mjtGeom.mjGEOM_BOX))[0]
+        self._env_plane = np.nonzero(et == int(mujoco.mjtGeom.mjGEOM_PLANE))[0]
+        self._env_sphere = np.nonzero((et != int(mujoco.mjtGeom.mjGEOM_BOX)) & (et != int(mujoco.mjtGeom.mjGEOM_PLANE)))[0]
         self._req = coal.DistanceRequest()
         self._req.enable_signed_distance = True
         self._res = coal.DistanceResult()
         self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
         self._jacs = np.zeros((len(self.sites), 3, m.nv))
         self.timers = {"kinematics": 0.0, "distances": 0.0}
 
@@ -240,23 +245,25 @@ class SceneModel:
     # ---------------------------------------------------------------------------------------------
     def _candidates(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
         """Broadphase: (hand index, env index) pairs whose bounding volumes are within margin
-        (hand geoms as bounding spheres; environment boxes as oriented boxes, others as spheres)."""
+        (hand geoms as bounding spheres; environment boxes as oriented boxes, planes as half
+        spaces, other geoms as bounding spheres)."""
         m, d = self.m, self.d
         hc = d.geom_xpos[self.hand_geoms]
         hr = m.geom_rbound[self.hand_geoms]
         dist = np.empty((len(self.hand_geoms), len(self.env_geoms)))
-        for j, g in enumerate(self.env_geoms):
-            t = int(m.geom_type[g])
-            if t == mujoco.mjtGeom.mjGEOM_BOX:
-                R = d.geom_xmat[g].reshape(3, 3)
-                loc = (hc - d.geom_xpos[g]) @ R
-                ex = np.maximum(np.abs(loc) - m.geom_size[g], 0.0)
-                dist[:, j] = np.linalg.norm(ex, axis=1) - hr
-            elif t == mujoco.mjtGeom.mjGEOM_PLANE:
-                nrm = d.geom_xmat[g].reshape(3, 3)[:, 2]
-                dist[:, j] = (hc - d.geom_xpos[g]) @ nrm - hr
-            else:
-                dist[:, j] = np.linalg.norm(hc - d.geom_xpos[g], axis=1) - hr - m.geom_rbound[g]
+        sph = self._env_sphere
+        if len(sph):
+            g = self.env_geoms[sph]
+            dist[:, sph] = (np.linalg.norm(hc[:, None, :] - d.geom_xpos[g][None], axis=2)
+                            - hr[:, None] - m.geom_rbound[g][None])
+        for j in self._env_box:
+            g = self.env_geoms[j]
+            loc = (hc - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)
+            ex = np.maximum(np.abs(loc) - m.geom_size[g], 0.0)
+            dist[:, j] = np.linalg.norm(ex, axis=1) - hr
+        for j in self._env_plane:
+            g = self.env_geoms[j]
+            dist[:, j] = (hc - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)[:, 2] - hr
         ok = (dist < margin) & self.allowed
         return np.nonzero(ok)
 
@@ -271,43 +278,49 @@ class SceneModel:
         t0 = time.perf_counter()
         margin = self.margin if margin is None else margin
         hi, ei = self._candidates(margin)
-        phis, normals, points, pairs, kinds = [], [], [], [], []
-        tfs: dict[int, coal.Transform3s] = {}
-        for a, b in zip(hi, ei):
-            gh, ge = int(self.hand_geoms[a]), int(self.env_geoms[b])
-            if gh not in tfs:
-                tfs[gh] = self._tf(gh)
-            if ge not in tfs:
-                tfs[ge] = self._tf(ge)
-            self._res.clear()
-            phi = coal.distance(self.shapes[gh], tfs[gh], self.shapes[ge], tfs[ge], self._req, self._res)
-            if phi >= margin:
-                continue
-            p1 = np.array(self._res.getNearestPoint1())
-            p2 = np.array(self._res.getNearestPoint2())
-            nrm = np.array(self._res.normal)
-            nn = np.linalg.norm(nrm)
-            if nn < 1e-12:
-                dp = p2 - p1
-                nrm = dp / max(np.linalg.norm(dp), 1e-12)
-            else:
-                nrm = nrm / nn
-            phis.append(phi)
-            normals.append(nrm)
-            points.append(p1)
-            pairs.append((gh, ge))
-            kinds.append(self.env_kind[b])
+        gh_all, ge_all = self.hand_geoms[hi], self.env_geoms[ei]
+        used = np.unique(np.concatenate([gh_all, ge_all]))
+        xpos, xmat = self.d.geom_xpos, self.d.geom_xmat
+        tfs = {int(g): coal.Transform3s(xmat[g].reshape(3, 3), xpos[g]) for g in used}
+        shapes, req, res = self.shapes, self._req, self._res
+        phis, p1s, p2s, nrms, keep = [], [], [], [], []
+        for k, (gh, ge) in enumerate(zip(gh_all.tolist(), ge_all.tolist())):
+            res.clear()
+            phi = coal.distance(shapes[gh], tfs[gh], shapes[ge], tfs[ge], req, res)
+            if phi < margin:
+                phis.append(phi)
+                p1s.append(res.getNearestPoint1().copy())  # views into res: copy
+                p2s.append(res.getNearestPoint2().copy())
+                nrms.append(res.normal.copy())
+                keep.append(k)
+        n = len(phis)
+        phi = np.array(phis, float)
+        p1 = np.array(p1s, float).reshape(n, 3)
+        nrm = np.array(nrms, float).reshape(n, 3)
+        nn = np.linalg.norm(nrm, axis=1)
+        bad = nn < 1e-12
+        if bad.any():  # no normal reported: fall back to the witness direction
+            dp = np.array(p2s, float).reshape(n, 3)[bad] - p1[bad]
+            nrm[bad] = dp
+            nn[bad] = np.maximum(np.linalg.norm(dp, axis=1), 1e-12)
+        nrm = nrm / nn[:, None]
+        keep = np.array(keep, int)
+        pairs = np.stack([gh_all[keep], ge_all[keep]], axis=1) if n else np.zeros((0, 2), int)
+        kind = self.env_kind[ei[keep]] if n else np.zeros(0, int)
         self.timers["distances"] += time.perf_counter() - t0
-        k = len(phis)
-        jac = np.zeros((k, self.n))
-        if jacobians and k:
+        jac = np.zeros((n, self.n))
+        if jacobians and n:
             t1 = time.perf_counter()
-            for i in range(k):
-                J = self.point_jacobian(points[i], int(self.m.geom_bodyid[pairs[i][0]]))
-                jac[i] = -normals[i] @ J
+            bodies = self.m.geom_bodyid[pairs[:, 0]]
+            for b in np.unique(bodies):
+                sel = np.nonzero(bodies == b)[0]
+                mujoco.mj_jacBody(self.m, self.d, self._jacp, self._jacr, int(b))
+                Jp, Jr = self._jacp[:, self.dadr], self._jacr[:, self.dadr]
+                r = p1[sel] - self.d.xpos[b]
+                nb = nrm[sel]
+                rxn = np.stack([r[:, 1] * nb[:, 2] - r[:, 2] * nb[:, 1], r[:, 2] * nb[:, 0] - r[:, 0] * nb[:, 2],
+                                r[:, 0] * nb[:, 1] - r[:, 1] * nb[:, 0]], axis=1)
+                # d(phi) = -n . v(point), v(point) = Jp dq + (Jr dq) x r, n . (w x r) = (r x n) . w
+                jac[sel] = -(nb @ Jp + rxn @ Jr)
             self.timers["kinematics"] += time.perf_counter() - t1
-        return Contacts(
-            phi=np.array(phis, float), normal=np.array(normals, float).reshape(k, 3),
-            point=np.array(points, float).reshape(k, 3), jac=jac,
-            pairs=np.array(pairs, int).reshape(k, 2), kind=np.array(kinds, int),
-        )
+        return Contacts(phi=phi, normal=nrm, point=p1, jac=jac, pairs=pairs, kind=kind)
