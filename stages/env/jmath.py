@@ -20,6 +20,7 @@ def quat_mul(a, b):
 
 
 def quat_conj(q):
+    q = jnp.asarray(q)
     return q * jnp.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
 
 
