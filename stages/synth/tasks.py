@@ -225,7 +225,7 @@ def screwdriver_motion(duration: float | None = None, rate_hz: float = RATE_HZ, 
     p_rest = np.array([0.0, 0.03, obj.rest_height])
     script = ObjectScript(
         p_rest=p_rest, R_rest=np.eye(3), c_local=np.array([0.0, grip_y, 0.0]),
-        lift=np.array([0.0, 0.0, 0.17]), t_pick=1.8 * k, t_lift=(2.0 * k, 3.4 * k),
+        lift=np.array([0.0, 0.0, 0.21]), t_pick=1.8 * k, t_lift=(2.0 * k, 3.4 * k),
         R_final=_rx(-np.pi / 2), t_turn=(2.6 * k, 3.8 * k),
         spin_turns=1.2, t_spin=(4.0 * k, 7.4 * k), duration=T_end,
     )
