@@ -361,3 +361,21 @@ def test_deterministic_and_atomic(tmp_path, scissors):
     assert (a / "mocap.csv").read_bytes() == (c / "mocap.csv").read_bytes()
     assert not (a / "preview.png").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b", "c"]
+
+
+def test_cli_refuses_bad_input_before_any_work(tmp_path):
+    from click.testing import CliRunner
+
+    from stages.synth.cli import main
+
+    out = tmp_path / "capture"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    r = CliRunner().invoke(main, ["--task", "scissors", "--out", str(out)])
+    assert r.exit_code == 2 and "exists; pass --force" in r.output
+    assert (out / "keep.txt").exists()
+    r = CliRunner().invoke(main, ["--task", "scissors", "--out", str(tmp_path / "new"), "--outlier-rate", "1.5"])
+    assert r.exit_code == 2 and "outlier-rate" in r.output and len(r.output.strip().splitlines()) == 1
+    assert not (tmp_path / "new").exists()
+    r = CliRunner().invoke(main, ["--task", "hammer", "--out", str(tmp_path / "new")])
+    assert r.exit_code != 0 and not (tmp_path / "new").exists()
