@@ -1,0 +1,103 @@
+"""Retargeting on the synthetic ground-truth demos of all four task-hand pairs (a 1 s contact-rich
+slice at 120 Hz each), the baselines beside it, and the CLI end to end."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from stages.common.artifacts import provenance, read_npz
+from stages.common.demo import Demo, write_demo
+from stages.common.models.scene import build_scene
+from stages.retarget.metrics import reference_metrics
+from stages.retarget.model import SceneModel
+from stages.retarget.pipeline import detect_phases, prepare_inputs, reference_arrays, reference_meta, run_method
+from stages.retarget.solver import RetargetConfig
+
+PAIRS = [("scissors", "leap"), ("scissors", "wuji"), ("screwdriver", "leap"), ("screwdriver", "wuji")]
+SLICE_S = 1.0
+
+
+@pytest.fixture(scope="module")
+def motions():
+    from stages.synth.tasks import make_motion
+
+    return {task: make_motion(task) for task in ("scissors", "screwdriver")}
+
+
+def demo_of(m, t0=None, t1=None) -> Demo:
+    d = Demo(t=m.t, object_pos=m.object_pos, object_quat=m.object_quat, rate_hz=m.rate_hz, source="synth",
+             hand_keypoints=m.keypoints, object_joint=m.object_joint, task=m.task)
+    if t0 is None:
+        return d
+    k = (d.t >= t0 - 1e-9) & (d.t <= t1 + 1e-9)
+    return replace(d, t=d.t[k], object_pos=d.object_pos[k], object_quat=d.object_quat[k],
+                   hand_keypoints=d.hand_keypoints[k],
+                   object_joint=None if d.object_joint is None else d.object_joint[k])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task,hand", PAIRS)
+def test_interaction_mesh_on_synthetic_demo(motions, task, hand):
+    m = motions[task]
+    t0 = m.phases["approach"][1] - 0.2  # just before the grasp closes: grasp, pickup, lift
+    demo = demo_of(m, t0, t0 + SLICE_S)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scene = build_scene(task, hand)
+    model = SceneModel(scene.mj_model(), scene.cfg)
+    cfg = RetargetConfig()
+    inp = prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, cfg.rate_hz)
+    assert len(inp.t) == int(SLICE_S * 120) + 1
+    pickup, use = detect_phases(task, inp.t, inp.object_qpos[:, :3], inp.object_qpos[:, 3:7], inp.object_joint)
+    rows = {}
+    for method in ("interaction-mesh", "ik", "ik-project"):
+        res = run_method(method, model, scene.cfg, inp, cfg)
+        arrays = reference_arrays(res, inp, model, scene.cfg)
+        meta = reference_meta(task, scene.cfg, method, inp, model, res, cfg, pickup, use)
+        rows[method] = reference_metrics(arrays, meta)
+    im, ik = rows["interaction-mesh"], rows["ik"]
+    print(f"{task}/{hand}: " + "; ".join(f"{k}: pen max {r['penetration_max_mm']:.2f} mm, energy "
+                                         f"{r['laplacian_energy_mean']:.3e}" for k, r in rows.items()))
+    assert im["penetration_max_mm"] <= 2.0
+    assert im["laplacian_energy_mean"] < ik["laplacian_energy_mean"]
+    assert im["joint_limit_violation_max"] <= 1e-9
+    assert im["velocity_violation_frames"] == 0
+    assert im["flagged_frames"] == 0
+    for r in rows.values():  # the baselines' penetration is reported beside it
+        assert np.isfinite(r["penetration_max_mm"])
+
+
+@pytest.mark.slow
+def test_cli_run_compare_plot(motions, tmp_path):
+    from stages.retarget.cli import main
+
+    m = motions["scissors"]
+    demo_path = tmp_path / "demo.mcap"
+    write_demo(demo_path, demo_of(m), provenance("synth"))
+    runner = CliRunner()
+    outs = []
+    for method in ("interaction-mesh", "ik"):
+        out = tmp_path / f"{method}.npz"
+        r = runner.invoke(main, ["run", str(demo_path), "--task", "scissors", "--hand", "leap", "--out", str(out),
+                                 "--method", method, "--frames", "12"])
+        assert r.exit_code == 0, r.output
+        outs.append(out)
+    art = read_npz(outs[0], "reference")
+    assert art.data["qpos"].shape == (12, 6 + 16 + 7 + 1)
+    assert art.meta["method"] == "interaction-mesh" and art.meta["object_scale"] == 2.0
+    # refuses to overwrite without --force
+    r = runner.invoke(main, ["run", str(demo_path), "--task", "scissors", "--hand", "leap", "--out", str(outs[0]),
+                             "--frames", "12"])
+    assert r.exit_code == 2 and "error:" in r.output
+    r = runner.invoke(main, ["compare", *map(str, outs), "--out", str(tmp_path / "cmp")])
+    assert r.exit_code == 0, r.output
+    assert "penetration" in r.output and (tmp_path / "cmp" / "compare.png").stat().st_size > 1000
+    r = runner.invoke(main, ["plot", str(outs[0]), "--frame", "5", "--out", str(tmp_path / "plots")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "plots" / "mesh_frame00005.png").stat().st_size > 1000
+    assert (tmp_path / "plots" / "trajectories.png").stat().st_size > 1000
