@@ -26,6 +26,7 @@ import json
 import os
 import shutil
 import tempfile
+import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -262,7 +263,8 @@ def render_capture(motion: Motion, out: str | Path, seed: int = 0, noise: NoiseM
     check_output(out, force)
     calibration = calibration or make_rig(n=4, distance=0.8, image_size=(1280, 720))
     cameras = cameras_from_calibration(calibration)
-    ss = np.random.SeedSequence([int(seed), 0x5EED])
+    # one stream per noise source; the task is mixed in so the two tasks' noise differs
+    ss = np.random.SeedSequence([int(seed), zlib.crc32(motion.task.encode())])
     rng_det, rng_mocap, rng_off = (np.random.default_rng(s) for s in ss.spawn(3))
     say = log or (lambda msg: None)
 
