@@ -75,7 +75,7 @@ def main() -> None:
     from stages.retarget.solver import RetargetConfig
 
     if args.demo:
-        demo, start = read_demo(args.demo), None
+        demo, _start = read_demo(args.demo), None
         t0 = float(demo.t[0])
     else:
         demo, phases = synthetic_demo(args.task)

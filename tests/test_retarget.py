@@ -217,3 +217,19 @@ def test_phase_detection():
     p, u = detect_phases("screwdriver", t, pos, q, None)
     assert p == 78
     assert 179 <= u <= 182
+
+
+def test_infeasible_frames_keep_the_last_iterate_and_are_flagged(skeleton):
+    """The object jumps into a hand that may not move (zero velocity bounds): every QP is
+    infeasible, the frame keeps the previous solution, is flagged and the run goes on."""
+    hand, sm = skeleton
+    q, kp, kp21 = skeleton_demo(sm, T=6)
+    T = len(kp)
+    objq = np.tile(np.r_[BOX_POS, 1.0, 0, 0, 0], (T, 1))
+    objq[3:, :3] = kp[3:, 9] + [0, 0, -0.01]   # the box centre 1 cm under the middle MCP from frame 3
+    okp = box_keypoints()[None] - BOX_POS + objq[:, None, :3]
+    cfg = RetargetConfig(v_linear=0.0, v_angular=0.0, v_joint=0.0)
+    res = retarget_interaction_mesh(sm, hand, objq, None, okp, kp, kp21, cfg)
+    assert not res.flagged[:3].any()
+    assert res.flagged[3:].all() and (res.status[3:] == 2).all()
+    assert np.allclose(res.q[3:], res.q[2])

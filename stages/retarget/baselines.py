@@ -39,7 +39,7 @@ class MinkIK:
         self.sm, self.cfg = model, cfg
         self.configuration = mink.Configuration(model.m)
         self.tasks = []
-        for site, w in zip(model.sites, model.keypoint_weights):
+        for site, w in zip(model.sites, model.keypoint_weights, strict=False):
             name = mujoco.mj_id2name(model.m, mujoco.mjtObj.mjOBJ_SITE, int(site))
             self.tasks.append(mink.FrameTask(name, "site", position_cost=float(w), orientation_cost=0.0,
                                              lm_damping=1e-6))
@@ -47,14 +47,14 @@ class MinkIK:
         self.tasks.append(self.posture)
         vmax = velocity_bounds(model, cfg, hand)
         self.limits = [mink.ConfigurationLimit(model.m),
-                       mink.VelocityLimit(model.m, {n: float(v) for n, v in zip(model.var_names, vmax)})]
+                       mink.VelocityLimit(model.m, {n: float(v) for n, v in zip(model.var_names, vmax, strict=False)})]
         self.dt = 1.0 / cfg.rate_hz
 
     def solve(self, qpos_full: np.ndarray, targets: np.ndarray, iters: int) -> tuple[np.ndarray, bool]:
         c = self.configuration
         c.update(qpos_full)
         self.posture.set_target(qpos_full)
-        for task, p in zip(self.tasks, targets):
+        for task, p in zip(self.tasks, targets, strict=False):
             task.set_target(mink.SE3.from_translation(p))
         ok = True
         obj = np.ones(self.sm.m.nv, bool)

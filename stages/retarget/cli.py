@@ -122,10 +122,10 @@ def compare_cmd(refs, out_dir, as_json):
     from .metrics import format_table, reference_metrics
 
     arts = [read_npz(r, KIND) for r in refs]
-    names = [f"{Path(r).stem}:{a.meta['method']}" for r, a in zip(refs, arts)]
+    names = [f"{Path(r).stem}:{a.meta['method']}" for r, a in zip(refs, arts, strict=False)]
     rows = [reference_metrics(a.data, a.meta) for a in arts]
     if as_json:
-        click.echo(json.dumps(dict(zip(names, rows)), indent=2))
+        click.echo(json.dumps(dict(zip(names, rows, strict=False)), indent=2))
     else:
         click.echo(format_table(names, rows))
     if out_dir:

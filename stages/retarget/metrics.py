@@ -55,10 +55,10 @@ def reference_metrics(arrays: dict, meta: dict, tol: float = 1e-6) -> dict[str, 
 def format_table(names: list[str], rows: list[dict]) -> str:
     w0 = max(len(d) for _, d in METRICS)
     cols = [max(12, len(n)) for n in names]
-    lines = [" " * w0 + "  " + "  ".join(n.rjust(c) for n, c in zip(names, cols))]
+    lines = [" " * w0 + "  " + "  ".join(n.rjust(c) for n, c in zip(names, cols, strict=False))]
     for key, desc in METRICS:
         vals = []
-        for r, c in zip(rows, cols):
+        for r, c in zip(rows, cols, strict=False):
             v = r.get(key, float("nan"))
             vals.append((f"{v:.4g}" if np.isfinite(v) else "-").rjust(c))
         lines.append(desc.ljust(w0) + "  " + "  ".join(vals))

@@ -124,7 +124,7 @@ class SceneModel:
 
         self.var_names = list(WRIST_JOINTS) + list(hand.joints)
         jids = [jid(n) for n in self.var_names]
-        for n, j in zip(self.var_names, jids):
+        for n, j in zip(self.var_names, jids, strict=False):
             if int(m.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
                 raise InputError(None, f"scene joint {n}", "must be a hinge or slide joint")
         self.qadr = np.array([m.jnt_qposadr[j] for j in jids])
@@ -284,7 +284,7 @@ class SceneModel:
         tfs = {int(g): coal.Transform3s(xmat[g].reshape(3, 3), xpos[g]) for g in used}
         shapes, req, res = self.shapes, self._req, self._res
         phis, p1s, p2s, nrms, keep = [], [], [], [], []
-        for k, (gh, ge) in enumerate(zip(gh_all.tolist(), ge_all.tolist())):
+        for k, (gh, ge) in enumerate(zip(gh_all.tolist(), ge_all.tolist(), strict=False)):
             res.clear()
             phi = coal.distance(shapes[gh], tfs[gh], shapes[ge], tfs[ge], req, res)
             if phi < margin:

@@ -103,7 +103,7 @@ def run_method(method: str, model: SceneModel, hand, inp: RetargetInputs, cfg: R
 def laplacian_energies(object_kp: np.ndarray, human_kp: np.ndarray, robot_kp: np.ndarray) -> np.ndarray:
     """Per frame sum_i ||L_i(target) - L_i(source)||^2 on the frame's source Delaunay mesh."""
     return np.array([float(np.sum(InteractionMesh(o, h).residual(r) ** 2))
-                     for o, h, r in zip(object_kp, human_kp, robot_kp)])
+                     for o, h, r in zip(object_kp, human_kp, robot_kp, strict=False)])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -206,7 +206,8 @@ def reference_meta(task: str, hand, method: str, inp: RetargetInputs, model: Sce
         "flagged_frames": [int(i) for i in np.nonzero(res.flagged)[0]],
         "scale_pivot": [float(x) for x in inp.pivot],
         "variable_names": list(model.var_names),
-        "variable_range": [[float(a), float(b)] for a, b in zip(model.lower, model.upper)],
+        # unlimited joints as +-1e9 (JSON has no infinity)
+        "variable_range": [[float(max(a, -1e9)), float(min(b, 1e9))] for a, b in zip(model.lower, model.upper, strict=True)],
         "velocity_limit": [float(v) for v in velocity_bounds(model, cfg, hand)],
     }
     if scene_sha256:

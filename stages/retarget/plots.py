@@ -80,7 +80,7 @@ def plot_compare(names: list[str], arrays_list: list[dict], out_dir: str | Path)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for n, a in zip(names, arrays_list):
+    for n, a in zip(names, arrays_list, strict=False):
         ax[0].plot(a["t"], 1e3 * np.asarray(a["max_penetration"]), label=n)
         ax[1].semilogy(a["t"], np.maximum(np.asarray(a["laplacian_energy"], float), 1e-16), label=n)
     ax[0].set_ylabel("max penetration [mm]")

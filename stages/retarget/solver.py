@@ -189,7 +189,7 @@ class InteractionMeshRetargeter:
         contacts = model.contacts() if cfg.constraints else None
         pen = contacts.max_penetration if contacts is not None else 0.0
         radius = self.radius.copy()
-        for it in range(1, max_iter + 1):
+        for it in range(1, max_iter + 1):  # noqa: B007 (it is the iteration count reported)
             ineq = [NonPenetration(contacts, cfg.clearance)] if cfg.constraints else []
             boxes[1] = TrustRegion(radius)
             t0 = time.perf_counter()

@@ -55,7 +55,7 @@ def chain(finger, ind):
         if j > 0:
             out.append(f'{"  " * (ind + j)}<body name="{finger}_{j + 1}" pos="{lengths[j - 1]:.6g} 0 0">')
             depth += 1
-        for ax, a in zip("xyz", ("1 0 0", "0 1 0", "0 0 1")):
+        for ax, a in zip("xyz", ("1 0 0", "0 1 0", "0 0 1"), strict=False):
             out.append(f'{p}<joint name="{finger}_{j + 1}_{ax}" axis="{a}" range="{-RANGE} {RANGE}"/>')
         out.append(f'{p}<site name="{names[j]}" size="0.003"/>')
         out.append(f'{p}<geom name="{finger}_{j + 1}_geom" type="capsule" fromto="0 0 0 {L:.6g} 0 0" size="{RADIUS}"/>')
