@@ -208,7 +208,8 @@ def test_screwdriver_task_spec(screwdriver):
 
 def test_contacts_and_penetration_against_exact_meshes(motion):
     """Contacting keypoints within 5 mm of the surface (skin gap = distance - finger radius);
-    nothing on the finger centre lines more than 3 mm inside the object or the table."""
+    nothing on the finger centre lines (nor the palm, 12 mm thick each side) more than 3 mm inside
+    the object or the table."""
     obj = motion.obj
     fld = ObjectField(obj)
     joint = motion.object_joint
@@ -218,7 +219,10 @@ def test_contacts_and_penetration_against_exact_meshes(motion):
         th = None if joint is None else joint[i]
         pts = H.bone_points(motion.keypoints[i])
         gaps = fld.signed_distance(pts, motion.object_pos[i], motion.object_quat[i], th) - H.FINGER_RADIUS
-        worst_pen = min(worst_pen, gaps.min(), (pts[:, 2] - H.FINGER_RADIUS).min())
+        palm = ik.palm_points(motion.keypoints[i])
+        palm_gaps = fld.signed_distance(palm, motion.object_pos[i], motion.object_quat[i], th) - ik.PALM_RADIUS
+        worst_pen = min(worst_pen, gaps.min(), palm_gaps.min(), (pts[:, 2] - H.FINGER_RADIUS).min(),
+                        (palm[:, 2] - ik.PALM_RADIUS).min())
     assert worst_pen > -PENETRATION_MAX + 6e-4       # fast field, with its error bound
     # exact mesh distances at every 10th frame: contacts and the closest finger points
     for i in range(0, T, 10):
