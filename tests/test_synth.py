@@ -145,6 +145,9 @@ def test_motion_hand_consistent(motion):
     assert H.within_limits(motion.q, tol=1e-9)
     Rw, pw = wrist_frame(motion.keypoints)
     assert np.abs(Rw - motion.wrist_R).max() < 1e-8 and np.abs(pw - motion.wrist_p).max() < 1e-10
+    # object quaternions unit and sign-continuous (no flips between frames)
+    assert np.allclose(np.linalg.norm(motion.object_quat, axis=-1), 1.0)
+    assert np.all(np.sum(motion.object_quat[1:] * motion.object_quat[:-1], axis=-1) > 0.99)
     # smooth: no keypoint jumps more than 2 cm between frames (0.6 m/s)
     assert np.linalg.norm(np.diff(motion.keypoints, axis=0), axis=-1).max() < 0.02
 

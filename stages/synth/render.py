@@ -36,7 +36,6 @@ from scipy.spatial.transform import Rotation
 from ..common.artifacts import check_output, provenance, sha256_of, write_json
 from ..common.cameras import Camera, cameras_from_calibration, make_rig
 from ..common.demo import Demo, write_demo
-from ..common.geometry import quat_canonical
 from ..common.keypoints import BONES
 from ..common.models.objects import object_yaml_path
 from .tasks import Motion
@@ -242,7 +241,7 @@ def ground_truth_demo(motion: Motion, calibration: dict) -> Demo:
 
     T = len(motion.t)
     return Demo(
-        t=motion.t, object_pos=motion.object_pos, object_quat=quat_canonical(motion.object_quat),
+        t=motion.t, object_pos=motion.object_pos, object_quat=motion.object_quat,
         rate_hz=motion.rate_hz, source="synth", hand_keypoints=motion.keypoints, object_joint=motion.object_joint,
         hand_confidence=np.ones((T, 21)), hand_flags=np.zeros((T, 21), dtype=np.int8), calibration=calibration,
         task=motion.task, handedness="right", object_scale=1.0,

@@ -51,6 +51,17 @@ def _slerp_mats(R0: np.ndarray, R1: np.ndarray, s: np.ndarray) -> np.ndarray:
     return rot(np.clip(np.atleast_1d(s), 0, 1)).as_matrix()
 
 
+def _continuous(q: np.ndarray) -> np.ndarray:
+    """(T, 4) quaternions with the sign of each chosen nearest the previous one (w >= 0 first)."""
+    q = np.array(q, dtype=np.float64)
+    if q[0, 0] < 0:
+        q[0] = -q[0]
+    for i in range(1, len(q)):
+        if q[i] @ q[i - 1] < 0:
+            q[i] = -q[i]
+    return q
+
+
 def _rz(a: float) -> np.ndarray:
     return Rotation.from_euler("z", a).as_matrix()
 
@@ -211,7 +222,7 @@ def scissors_motion(duration: float | None = None, rate_hz: float = RATE_HZ, ver
     kp = H.forward(wR, wp, q)
     contact = np.zeros((n, 21), dtype=bool)
     contact[post, 4] = contact[post, 12] = True
-    return Motion("scissors", t, kp, wR, wp, q, p_o, mat_to_quat(R_o), theta, contact, script, obj,
+    return Motion("scissors", t, kp, wR, wp, q, p_o, _continuous(mat_to_quat(R_o)), theta, contact, script, obj,
                   phases={"approach": (0.0, script.t_pick), "lift_turn": script.t_lift[:1] + script.t_turn[1:],
                           "open_close": script.t_theta}, rate_hz=rate_hz)
 
@@ -259,7 +270,7 @@ def screwdriver_motion(duration: float | None = None, rate_hz: float = RATE_HZ, 
     kp = H.forward(wR, wp, q)
     contact = np.zeros((n, 21), dtype=bool)
     contact[np.ix_(post, list(tips))] = True
-    return Motion("screwdriver", t, kp, wR, wp, q, p_o, mat_to_quat(R_o), None, contact, script, obj,
+    return Motion("screwdriver", t, kp, wR, wp, q, p_o, _continuous(mat_to_quat(R_o)), None, contact, script, obj,
                   phases={"approach": (0.0, script.t_pick), "lift_turn": script.t_lift[:1] + script.t_turn[1:],
                           "spin": script.t_spin}, rate_hz=rate_hz)
 
