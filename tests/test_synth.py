@@ -71,7 +71,7 @@ def test_hand_forward_kinematics_frame_and_proportions():
 
 
 def test_hand_limits_are_anatomical():
-    lim = dict(zip(H.JOINT_NAMES, H.JOINT_LIMITS))
+    lim = dict(zip(H.JOINT_NAMES, H.JOINT_LIMITS, strict=True))
     assert np.degrees(lim["index_mcp_flex"][1]) == pytest.approx(90, abs=1)
     assert np.degrees(lim["index_pip_flex"][1]) == pytest.approx(110, abs=1)
     assert np.degrees(lim["middle_dip_flex"][1]) == pytest.approx(80, abs=1)
@@ -278,13 +278,13 @@ def test_capture_folder_format_and_rates(capture, scissors):
     assert all(c.image_size == (1280, 720) for c in cams)
     assert all(0.7 < np.linalg.norm(c.center - [0, 0, 0.1]) < 0.9 for c in cams)
     n_frames = n_dropped = n_kp = n_out = 0
-    for j, cam in enumerate(cams):
+    for cam in cams:
         recs = _read_jsonl(capture / data["detections"][cam.id])
         assert [r["frame"] for r in recs] == list(range(len(scissors.t)))
         assert np.allclose([r["timestamp"] for r in recs], scissors.t, atol=1e-6)
         clean = cam.project(scissors.keypoints)
         assert np.all(cam.in_image(clean))
-        for r, c in zip(recs, clean):
+        for r, c in zip(recs, clean, strict=True):
             n_frames += 1
             if r["keypoints"] is None:
                 n_dropped += 1
@@ -316,7 +316,7 @@ def test_noiseless_detections_are_the_projections(tmp_path, scissors):
 def test_mocap_csv_is_motive_style_with_offset_and_noise(capture, scissors):
     data = read_json(capture / "capture.json").data
     rows = list(csv.reader(open(capture / data["mocap"], newline="")))
-    head = dict(zip(rows[0][::2], rows[0][1::2]))
+    head = dict(zip(rows[0][::2], rows[0][1::2], strict=False))
     assert rows[0][:2] == ["Format Version", "1.23"]
     assert head["Rotation Type"] == "Quaternion" and head["Length Units"] == "Millimeters"
     assert float(head["Export Frame Rate"]) == 120.0 and rows[1] == []

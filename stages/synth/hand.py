@@ -144,7 +144,7 @@ def forward_local(q: np.ndarray, model: HandModel | None = None) -> np.ndarray:
         p = np.broadcast_to(model.base[name], q.shape[:-1] + (3,))
         R = model.rest[name] @ _rot_abd(qa) @ _rot_flex(q1)
         out[..., kp[0], :] = p
-        for k, (ang, length) in enumerate(zip((None, q2, q3), L)):
+        for k, (ang, length) in enumerate(zip((None, q2, q3), L, strict=True)):
             if ang is not None:
                 R = R @ _rot_flex(ang)
             p = p + R[..., :, 0] * length
@@ -167,7 +167,7 @@ def bone_points(kp: np.ndarray, per_bone: int = 4, fingers: tuple[str, ...] = FI
     s = np.arange(per_bone) / per_bone
     for name in fingers:
         idx = FINGER_KEYPOINTS[name]
-        for a, b in zip(idx[:-1], idx[1:]):
+        for a, b in zip(idx[:-1], idx[1:], strict=True):
             pa, pb = kp[..., a, :], kp[..., b, :]
             pts.append(pa[..., None, :] + s[:, None] * (pb - pa)[..., None, :])
         pts.append(kp[..., idx[-1], :][..., None, :])

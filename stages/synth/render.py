@@ -115,7 +115,7 @@ def simulate_detections(cameras: list[Camera], keypoints: np.ndarray, noise: Noi
 def detections_jsonl(t: np.ndarray, uvc_cam: np.ndarray) -> str:
     """One camera's (T, 21, 3) detections -> jsonl text (u, v rounded to 1e-3 px)."""
     lines = []
-    for i, (ts, kp) in enumerate(zip(t, uvc_cam)):
+    for i, (ts, kp) in enumerate(zip(t, uvc_cam, strict=True)):
         if not np.all(np.isfinite(kp)):
             k = None
         else:
@@ -196,7 +196,7 @@ def preview_png(motion: Motion, cameras: list[Camera], det: Detections, frames: 
     cam = cameras[camera]
     w, h = cam.image_size
     fig, axes = plt.subplots(2, 2, figsize=(10, 6.2), dpi=80)
-    for ax, i in zip(axes.ravel(), frames):
+    for ax, i in zip(axes.ravel(), frames, strict=False):
         uv = det.clean_uv[i, camera]
         okp = motion.obj.keypoints_world(motion.object_pos[i], motion.object_quat[i],
                                          None if motion.object_joint is None else motion.object_joint[i])
