@@ -55,7 +55,6 @@ class SceneCollision:
         self.default_pairs = scene.hand_object_pairs(include_table=True)
         self._req = coal.DistanceRequest()
         self._req.enable_signed_distance = True
-        self._req.enable_nearest_points = True
         self._res = coal.DistanceResult()
 
     def update(self, qpos: np.ndarray) -> None:

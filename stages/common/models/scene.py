@@ -6,9 +6,11 @@
 
 Layout (fixed, see the common conventions):
 - world: table (collision plane ``table`` at z = 0 with a visual box ``table_visual`` below it);
-- wrist chain world -> ``wrist_link_tx`` -> ... -> ``wrist_link_rz`` bodies with slide joints wrist_tx/ty/tz
-  (world axes) then hinges wrist_rx/ry/rz (R = Rx Ry Rz); the hand's palm body is attached to the
-  last link, so the wrist qpos is the palm pose in the world (position, xyz Euler chain);
+- wrist chain world -> ``wrist_link_tx`` -> ... -> ``wrist_link_rz`` bodies with slide joints
+  wrist_tx/ty/tz then hinges wrist_rx/ry/rz; the base ``wrist_link_tx`` sits at the world origin
+  rotated by R0 = ``Scene.wrist_mount`` (identity for LEAP) and the palm body is attached to the
+  last link, so palm position = R0 t and rotation = R0 Rx Ry Rz (``Scene.palm_pose`` /
+  ``Scene.wrist_qpos``); wrist angles 0 = palm facing the table, fingers along world +x;
 - the hand's joints in hand.yaml order (names as in hand.yaml: the hand is attached without prefix);
 - the object: free joint ``object_free`` then, for the scissors, hinge ``object_hinge``;
 - qpos = [wrist 6, hand J, object 7 (pos, quat wxyz), hinge (0/1)]; qvel = [6, J, 6, (0/1)];
@@ -23,7 +25,9 @@ timestep 1/120 s.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -41,8 +45,8 @@ TABLE_GEOM = "table"
 TABLE_HALF_EXTENTS = (0.6, 0.6, 0.02)  # [m] of the visual table box (its top face at z = 0)
 # position servos of the floating wrist: kp [N/m | N m/rad], kv [N s/m | N m s/rad], force limit,
 # joint armature (reflected inertia of the arm that would carry the hand), ctrl range
-WRIST_SLIDE = dict(kp=2000.0, kv=80.0, force=25.0, armature=0.5, ctrl=((-0.6, 0.6), (-0.6, 0.6), (-0.1, 0.8)))
-WRIST_HINGE = dict(kp=60.0, kv=2.0, force=4.0, armature=0.005, ctrl=(-np.pi, np.pi))
+WRIST_SLIDE = dict(kp=2000.0, kv=80.0, force=20.0, armature=0.5, ctrl=((-0.6, 0.6), (-0.6, 0.6), (-0.1, 0.8)))
+WRIST_HINGE = dict(kp=60.0, kv=2.0, force=2.0, armature=0.005, ctrl=(-np.pi, np.pi))
 WRIST_LINK_MASS = 0.01  # [kg] of each intermediate wrist link (MuJoCo needs mass on moving bodies)
 MJX_NUMERICS = {"max_contact_points": 32, "max_geom_pairs": 24}
 SOLVER = dict(iterations=4, ls_iterations=8)
@@ -66,7 +70,12 @@ class Scene:
     @cached_property
     def xml(self) -> str:
         """The scene MJCF with absolute asset paths."""
-        return self.spec.to_xml()
+        import re
+
+        with _quiet():
+            xml = self.spec.to_xml()
+        # to_xml prints 6 significant digits; keep the timestep exact
+        return re.sub(r'timestep="[^"]*"', f'timestep="{self.spec.option.timestep!r}"', xml, count=1)
 
     def mj_model(self) -> mujoco.MjModel:
         """A fresh compiled model (from the XML, so identical to what every reader of the file gets)."""
@@ -77,15 +86,27 @@ class Scene:
         """A compiled model shared by this scene's helpers (do not modify)."""
         return self.mj_model()
 
-    def write(self, path: str | Path) -> Path:
-        """Write the MJCF; mesh paths are made relative to the file when they share a root."""
+    def write(self, path: str | Path, force: bool = False) -> Path:
+        """Write the MJCF atomically (refusing to overwrite without ``force``); mesh paths are
+        made relative to the file where they share its top-level folder. A leading comment
+        records what the file is (task, hand, object scale, regrind version)."""
+        from stages.common.artifacts import atomic_path
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         xml = relative_mesh_paths(self.xml, path.parent.resolve())
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(xml)
-        os.replace(tmp, path)
+        with atomic_path(path, force=force) as tmp:
+            tmp.write_text(self.header() + xml)
         return path
+
+    def header(self) -> str:
+        try:
+            from importlib.metadata import version
+
+            ver = version("regrind")
+        except Exception:  # not installed: running from a checkout
+            ver = "unknown"
+        return (f"<!-- regrind scene: task={self.task} hand={self.hand} object_scale={self.object_scale:g} "
+                f"nq={self.nq} nv={self.nv} nu={self.nu} regrind={ver}; built by stages.common.models.scene -->\n")
 
     # ---- layout ----
     @property
@@ -208,8 +229,9 @@ class Scene:
 
     # ---- configurations ----
     def default_qpos(self) -> np.ndarray:
-        """Object lying on the table (body z up) at the origin, hand open in its default pose,
-        palm unrotated above the object with its lowest geom DEFAULT_WRIST_CLEARANCE above the table."""
+        """Object lying on the table (body z up) at the origin, hand in its default pose above it,
+        palm facing the table with the fingers along world +x (wrist angles 0, see
+        ``wrist_mount``), lowest hand geom DEFAULT_WRIST_CLEARANCE above the table."""
         m = self.model
         q = np.zeros(self.nq)
         q[self.qpos_hand] = self.cfg.default_pose
@@ -219,8 +241,32 @@ class Scene:
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
         low = min(_geom_lowest_z(m, d, g) for g in self.hand_geoms)
-        q[2] = DEFAULT_WRIST_CLEARANCE - low
+        q[:3] = self.wrist_mount.T @ np.array([0.0, 0.0, DEFAULT_WRIST_CLEARANCE - low])
         return q
+
+    @cached_property
+    def wrist_mount(self) -> np.ndarray:
+        """R0 (3, 3): orientation of the wrist chain's base (body ``wrist_link_tx``, at the world
+        origin). The palm pose is p = R0 t, R = R0 Rx(rx) Ry(ry) Rz(rz) for wrist qpos
+        (t, r); R0 puts the hand config's human wrist frame (x to the middle MCP, z out of the
+        palm) at world x = +x, z = -z when r = 0: palm facing the table, fingers along +x, far
+        from the chain's gimbal lock. Identity for LEAP."""
+        return palm_down_mount(self.cfg)
+
+    def palm_pose(self, wrist_qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World palm (position, rotation matrix) from the 6 wrist joints."""
+        from scipy.spatial.transform import Rotation
+
+        w = np.asarray(wrist_qpos, dtype=np.float64)
+        R0 = self.wrist_mount
+        return R0 @ w[:3], R0 @ Rotation.from_euler("XYZ", w[3:6]).as_matrix()
+
+    def wrist_qpos(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The 6 wrist joints putting the palm at rotation R (3, 3), position p (3,)."""
+        from scipy.spatial.transform import Rotation
+
+        R0 = self.wrist_mount
+        return np.r_[R0.T @ np.asarray(p, float), Rotation.from_matrix(R0.T @ np.asarray(R, float)).as_euler("XYZ")]
 
     def default_ctrl(self) -> np.ndarray:
         return self.default_qpos()[: self.nu].copy()
@@ -277,17 +323,23 @@ def _geom_lowest_z(m: mujoco.MjModel, d: mujoco.MjData, g: int) -> float:
     return z - m.geom_rbound[g]
 
 
+REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
 def relative_mesh_paths(xml: str, base: Path) -> str:
-    """Rewrite absolute mesh/texture ``file=`` paths as paths relative to ``base`` where both lie
-    under one top-level folder (so a scene written inside the repository stays portable)."""
+    """Rewrite absolute mesh/texture ``file=`` paths inside the repository as paths relative to
+    ``base`` when ``base`` is inside the repository too (a scene written under runs/ stays valid
+    in any checkout); other paths (installed packages) stay absolute."""
     import re
+
+    base = Path(base).resolve()
+    if not base.is_relative_to(REPO_ROOT):
+        return xml
 
     def rel(mt):
         p = mt.group(2)
-        if os.path.isabs(p):
-            parts_p, parts_b = Path(p).parts, base.parts
-            if len(parts_p) > 1 and len(parts_b) > 1 and parts_p[1] == parts_b[1]:
-                p = os.path.relpath(p, base)
+        if os.path.isabs(p) and Path(p).is_relative_to(REPO_ROOT):
+            p = os.path.relpath(p, base)
         return f'{mt.group(1)}"{p}"'
 
     return re.sub(r'(\bfile=)"([^"]*)"', rel, xml)
@@ -303,26 +355,42 @@ def _absolute_assets(spec: mujoco.MjSpec) -> None:
             t.file = str((Path(spec.texturedir or ".") / t.file).resolve())
 
 
-def _wrist(spec: mujoco.MjSpec):
-    """The 6-DoF wrist chain; returns the last link (the palm's mount)."""
+def palm_down_mount(cfg: HandConfig) -> np.ndarray:
+    """Rotation R0 of the wrist chain's base: see ``Scene.wrist_mount``."""
+    from stages.common.geometry import quat_to_mat
+
+    R = np.diag([1.0, -1.0, -1.0]) @ quat_to_mat(cfg.wrist_to_palm_quat)
+    return np.where(np.abs(R) < 1e-12, 0.0, R)
+
+
+def _wrist(spec: mujoco.MjSpec, R0: np.ndarray):
+    """The 6-DoF wrist chain, base rotated by R0; returns the last link (the palm's mount)."""
+    from stages.common.geometry import mat_to_quat
+
     parent = spec.worldbody
     for k, name in enumerate(WRIST_JOINTS):
         b = parent.add_body(name=wrist_link(name))
+        if k == 0:
+            b.quat = mat_to_quat(R0)
         b.explicitinertial = True
         # a nonzero ipos: MjSpec.to_xml drops an <inertial> whose pos is exactly zero
         b.mass, b.inertia, b.ipos = WRIST_LINK_MASS, [1e-6, 1e-6, 1e-6], [0.0, 0.0, 1e-9]
         axis = np.eye(3)[k % 3]
         slide = k < 3
-        j = b.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE if slide else mujoco.mjtJoint.mjJNT_HINGE,
-                        axis=axis, armature=(WRIST_SLIDE if slide else WRIST_HINGE)["armature"],
-                        limited=mujoco.mjtLimited.mjLIMITED_FALSE)
-        del j
+        b.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE if slide else mujoco.mjtJoint.mjJNT_HINGE,
+                    axis=axis, armature=(WRIST_SLIDE if slide else WRIST_HINGE)["armature"],
+                    limited=mujoco.mjtLimited.mjLIMITED_FALSE)
         parent = b
+    # slide ctrl ranges: the world box WRIST_SLIDE["ctrl"] seen in the base frame
+    box = np.array(WRIST_SLIDE["ctrl"])  # (3, 2) world x, y, z
+    corners = np.array(np.meshgrid(*box, indexing="ij")).reshape(3, -1)
+    local = R0.T @ corners
+    slide_ctrl = np.stack([local.min(1), local.max(1)], 1)
     for k, name in enumerate(WRIST_JOINTS):
         p = WRIST_SLIDE if k < 3 else WRIST_HINGE
         act = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_position(kp=p["kp"], kv=p["kv"])
-        act.ctrlrange = list(p["ctrl"][k] if k < 3 else p["ctrl"])
+        act.ctrlrange = list(slide_ctrl[k]) if k < 3 else list(p["ctrl"])
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.forcerange = [-p["force"], p["force"]]
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -361,13 +429,17 @@ def build_scene(task: str, hand: str | Path | HandConfig, visual: bool = True) -
                 pos=[0, 0, -TABLE_HALF_EXTENTS[2]], contype=0, conaffinity=0, group=1, rgba=[0.55, 0.45, 0.35, 1])
     wb.add_light(name="top", pos=[0, 0, 1.5], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
 
-    mount = _wrist(spec)
+    mount = _wrist(spec, palm_down_mount(cfg))
     child = hand_spec(cfg)
     _absolute_assets(child)
     if not visual:
         _strip_visual(child)
+    _match_options(child, spec)
     frame = mount.add_frame()
-    frame.attach_body(child.body(cfg.palm_body), "", "")
+    with _quiet():
+        # no prefix on purpose: scene names = hand.yaml names (MuJoCo warns that an empty prefix
+        # could clash; names are checked unique by the compile below)
+        frame.attach_body(child.body(cfg.palm_body), "", "")
 
     add_object(spec, obj, visual=visual)
     for g in spec.geoms:
@@ -379,10 +451,61 @@ def build_scene(task: str, hand: str | Path | HandConfig, visual: bool = True) -
             g.name = f"{g.parent.name}_collision{k}"
     _absolute_assets(spec)
     try:
-        spec.compile()
+        with _quiet():
+            spec.compile()
     except Exception as e:
         raise InputError(cfg.path, None, f"scene {task}-{cfg.name} does not compile: {str(e).splitlines()[0]}") from None
     return Scene(task, cfg.name, cfg, obj, spec)
+
+
+_OPTION_FIELDS = ("timestep", "iterations", "ls_iterations", "integrator", "solver", "cone", "jacobian",
+                  "disableflags", "enableflags", "tolerance", "ls_tolerance", "noslip_iterations", "impratio",
+                  "gravity", "density", "viscosity", "o_margin", "o_solref", "o_solimp", "o_friction",
+                  "ccd_iterations", "ccd_tolerance")
+
+
+def _match_options(child: mujoco.MjSpec, parent: mujoco.MjSpec) -> None:
+    """The scene's options win anyway; copying them into the child avoids MuJoCo's attach-conflict
+    messages."""
+    for f in _OPTION_FIELDS:
+        if hasattr(parent.option, f):
+            try:
+                setattr(child.option, f, getattr(parent.option, f))
+            except (TypeError, AttributeError):
+                pass
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Silence MuJoCo's C-level warnings (printed on stdout/stderr) and their Python warnings."""
+    import sys
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "w") as null, warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+            try:
+                yield
+            finally:
+                _libc_fflush()
+                os.dup2(saved[0], 1)
+                os.dup2(saved[1], 2)
+    finally:
+        for fd in saved:
+            os.close(fd)
+
+
+def _libc_fflush() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
 
 
 def _strip_visual(spec: mujoco.MjSpec) -> None:
