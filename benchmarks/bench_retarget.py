@@ -82,7 +82,7 @@ def main() -> None:
         t0 = float(phases.get("approach", (0.0, 0.0))[1]) - 0.2
     demo = slice_demo(demo, t0, t0 + args.seconds)
     scene = build_scene(args.task, args.hand)
-    model = SceneModel(scene.mj_model(), scene.cfg)
+    model = SceneModel.from_scene(scene)
     cfg = RetargetConfig()
     inp = prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, cfg.rate_hz)
     rows = {}

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -28,8 +27,7 @@ BOX_POS = np.array([0.0, 0.0, 0.02])
 @pytest.fixture(scope="module")
 def skeleton():
     hand = load_hand_config(SKEL / "hand.yaml")
-    m = mujoco.MjModel.from_xml_path(str(SKEL / "scene_box.xml"))
-    return hand, SceneModel(m, hand)
+    return hand, SceneModel.from_xml(SKEL / "scene_box.xml", hand)
 
 
 def box_keypoints(n=50, seed=0):
@@ -233,3 +231,19 @@ def test_infeasible_frames_keep_the_last_iterate_and_are_flagged(skeleton):
     assert not res.flagged[:3].any()
     assert res.flagged[3:].all() and (res.status[3:] == 2).all()
     assert np.allclose(res.q[3:], res.q[2])
+
+
+def test_pinocchio_and_mujoco_kinematics_agree(skeleton):
+    """Keypoints, keypoint Jacobians and contact rows: Pinocchio (default) vs MuJoCo backends."""
+    hand, sm = skeleton
+    mj = SceneModel(sm.m, hand, kinematics="mujoco")
+    q, kp, kp21 = skeleton_demo(sm, T=1, height=0.06)
+    q0 = q[0] + np.random.default_rng(5).normal(0, 0.1, sm.n)
+    for s in (sm, mj):
+        s.set_object(BOX_POS, np.array([1.0, 0, 0, 0]))
+        s.forward(q0)
+    assert np.abs(sm.keypoints() - mj.keypoints()).max() < 1e-10
+    assert np.abs(sm.keypoint_jacobians() - mj.keypoint_jacobians()).max() < 1e-10
+    c1, c2 = sm.contacts(), mj.contacts()
+    assert len(c1.phi) > 5 and np.array_equal(c1.pairs, c2.pairs)
+    assert np.abs(c1.jac - c2.jac).max() < 1e-10

@@ -49,7 +49,7 @@ def test_interaction_mesh_on_synthetic_demo(motions, task, hand):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         scene = build_scene(task, hand)
-    model = SceneModel(scene.mj_model(), scene.cfg)
+    model = SceneModel.from_scene(scene)
     cfg = RetargetConfig()
     inp = prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, cfg.rate_hz)
     assert len(inp.t) == int(SLICE_S * 120) + 1
@@ -101,3 +101,24 @@ def test_cli_run_compare_plot(motions, tmp_path):
     assert r.exit_code == 0, r.output
     assert (tmp_path / "plots" / "mesh_frame00005.png").stat().st_size > 1000
     assert (tmp_path / "plots" / "trajectories.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("hand", ["leap", "wuji"])
+def test_pinocchio_kinematics_match_mujoco_on_the_scene(hand):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scene = build_scene("scissors", hand)
+    pm = SceneModel.from_scene(scene)
+    mm = SceneModel(pm.m, scene.cfg, kinematics="mujoco")
+    q = scene.default_qpos()
+    rng = np.random.default_rng(0)
+    qv = q[pm.qadr] + np.r_[rng.normal(0, 0.02, 3), rng.normal(0, 0.3, 3), np.zeros(pm.n - 6)]
+    qv[6:] = np.clip(qv[6:] + rng.normal(0, 0.3, pm.n - 6), pm.lower[6:], pm.upper[6:])
+    qv[2] -= 0.12  # fingers near the object and table
+    for s in (pm, mm):
+        s.set_object(q[pm.obj_qadr:pm.obj_qadr + 3], q[pm.obj_qadr + 3:pm.obj_qadr + 7], 0.0)
+        s.forward(qv)
+    assert np.abs(pm.keypoints() - mm.keypoints()).max() < 1e-9
+    assert np.abs(pm.keypoint_jacobians() - mm.keypoint_jacobians()).max() < 1e-9
+    c1, c2 = pm.contacts(), mm.contacts()
+    assert len(c1.phi) > 0 and np.abs(c1.jac - c2.jac).max() < 1e-9

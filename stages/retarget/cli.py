@@ -36,6 +36,7 @@ def load_scene_model(task: str, hand_name: str, scene_path: str | None):
             raise InputError(scene_path, "scene", f"does not load in MuJoCo: {e}") from None
         obj = load_object(task, scale)
         sha = sha256_of(scene_path)
+        return SceneModel(m, hand, xml=str(scene_path)), hand, obj, sha
     else:
         from stages.common.models.scene import build_scene
 
@@ -45,7 +46,7 @@ def load_scene_model(task: str, hand_name: str, scene_path: str | None):
         import hashlib
 
         sha = hashlib.sha256(scene.xml.encode()).hexdigest()
-    return SceneModel(m, hand), hand, obj, sha
+        return SceneModel(m, hand, xml=scene.xml), hand, obj, sha
 
 
 def retarget_demo(demo_path: str, task: str, hand_name: str, method: str, frames: int | None = None,

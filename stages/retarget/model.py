@@ -13,6 +13,7 @@ the demo and held fixed.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import coal
 import mujoco
@@ -110,7 +111,11 @@ class SceneModel:
     ``collision_exclude`` ([[geom-or-body, geom-or-body]]) and ``default_pose`` (HandConfig).
     """
 
-    def __init__(self, model: mujoco.MjModel, hand, margin: float = 0.1):
+    def __init__(self, model: mujoco.MjModel, hand, margin: float = 0.1, xml: str | None = None,
+                 kinematics: str = "pinocchio"):
+        """``xml``: the scene MJCF (text or path) the model was compiled from; needed for the
+        Pinocchio kinematics (``kinematics="pinocchio"``, the default); ``"mujoco"`` uses
+        MuJoCo's Jacobians instead (same numbers, tests compare them)."""
         self.m = model
         self.d = mujoco.MjData(model)
         self.margin = float(margin)
@@ -181,6 +186,31 @@ class SceneModel:
         self._jacr = np.zeros((3, m.nv))
         self._jacs = np.zeros((len(self.sites), 3, m.nv))
         self.timers = {"kinematics": 0.0, "distances": 0.0}
+        self.pin = None
+        if kinematics == "pinocchio":
+            if xml is None:
+                raise InputError(None, "kinematics", "the Pinocchio kinematics needs the scene MJCF (xml=...)")
+            from .pin_kinematics import PinocchioKinematics
+
+            hand_bodies_with_geoms = sorted({int(m.geom_bodyid[g]) for g in self.hand_geoms})
+            self.pin = PinocchioKinematics(xml, m, self.var_names, self.sites, hand_bodies_with_geoms)
+        elif kinematics != "mujoco":
+            raise InputError(None, "kinematics", f"expected pinocchio or mujoco, got {kinematics!r}")
+
+    @classmethod
+    def from_xml(cls, xml: str | Path, hand, **kw) -> "SceneModel":
+        """From scene MJCF text or a path to it (MuJoCo model and Pinocchio model from the same file)."""
+        text = str(xml)
+        if text.lstrip().startswith("<"):
+            m = mujoco.MjModel.from_xml_string(text)
+        else:
+            m = mujoco.MjModel.from_xml_path(text)
+        return cls(m, hand, xml=xml, **kw)
+
+    @classmethod
+    def from_scene(cls, scene, **kw) -> "SceneModel":
+        """From a `stages.common.models.scene.Scene`."""
+        return cls(scene.mj_model(), scene.cfg, xml=scene.xml, **kw)
 
     def _geoms_named(self, name: str) -> list[int]:
         m = self.m
@@ -212,11 +242,16 @@ class SceneModel:
         t0 = time.perf_counter()
         self.d.qpos[self.qadr] = q
         mujoco.mj_kinematics(self.m, self.d)
-        mujoco.mj_comPos(self.m, self.d)
+        if self.pin is not None:
+            self.pin.forward(q)
+        else:
+            mujoco.mj_comPos(self.m, self.d)
         self.timers["kinematics"] += time.perf_counter() - t0
 
     def keypoints(self) -> np.ndarray:
         """(K, 3) robot keypoint sites in world at the last forward()."""
+        if self.pin is not None:
+            return self.pin.keypoints()
         return self.d.site_xpos[self.sites].copy()
 
     def keypoint_jacobians(self) -> np.ndarray:
@@ -224,16 +259,23 @@ class SceneModel:
         import time
 
         t0 = time.perf_counter()
+        if self.pin is not None:
+            out = self.pin.keypoint_jacobians()
+            self.timers["kinematics"] += time.perf_counter() - t0
+            return out
         for i, s in enumerate(self.sites):
             mujoco.mj_jacSite(self.m, self.d, self._jacs[i], None, int(s))
         out = self._jacs[:, :, self.dadr]
         self.timers["kinematics"] += time.perf_counter() - t0
         return out
 
-    def point_jacobian(self, point: np.ndarray, body: int) -> np.ndarray:
-        """(3, n) Jacobian of a world point fixed to ``body``."""
-        mujoco.mj_jac(self.m, self.d, self._jacp, None, point, body)
-        return self._jacp[:, self.dadr]
+    def body_jacobian(self, body: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(origin (3,), Jp (3, n), Jr (3, n)): linear Jacobian of the body frame origin and
+        angular Jacobian, world-aligned, for the variables."""
+        if self.pin is not None:
+            return self.pin.body_jacobian(int(body))
+        mujoco.mj_jacBody(self.m, self.d, self._jacp, self._jacr, int(body))
+        return self.d.xpos[body].copy(), self._jacp[:, self.dadr].copy(), self._jacr[:, self.dadr].copy()
 
     def palm_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return self.d.xpos[self.palm].copy(), self.d.xquat[self.palm].copy()
@@ -314,9 +356,8 @@ class SceneModel:
             bodies = self.m.geom_bodyid[pairs[:, 0]]
             for b in np.unique(bodies):
                 sel = np.nonzero(bodies == b)[0]
-                mujoco.mj_jacBody(self.m, self.d, self._jacp, self._jacr, int(b))
-                Jp, Jr = self._jacp[:, self.dadr], self._jacr[:, self.dadr]
-                r = p1[sel] - self.d.xpos[b]
+                origin, Jp, Jr = self.body_jacobian(int(b))
+                r = p1[sel] - origin
                 nb = nrm[sel]
                 rxn = np.stack([r[:, 1] * nb[:, 2] - r[:, 2] * nb[:, 1], r[:, 2] * nb[:, 0] - r[:, 0] * nb[:, 2],
                                 r[:, 0] * nb[:, 1] - r[:, 1] * nb[:, 0]], axis=1)

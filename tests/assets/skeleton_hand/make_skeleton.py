@@ -45,24 +45,32 @@ def fmt(v):
 
 
 def chain(finger, ind):
+    """One finger: per joint three nested bodies with one hinge each (x, y, z: a ball-like joint that
+    Pinocchio's MJCF parser reads as three revolute joints); the z body carries the bone."""
     root, lengths, direction = FINGERS[finger]
     names = NAMES[finger]
-    out, pad = [], "  " * ind
-    out.append(f'{pad}<body name="{finger}_1" pos="{fmt(root)}" quat="{fmt(quat_x_to(direction))}">')
-    depth = 0
+    out, closes = [], []
+    inertial = '<inertial pos="0 0 0" mass="0.001" diaginertia="1e-8 1e-8 1e-8"/>'
     for j, L in enumerate(lengths):
-        p = "  " * (ind + 1 + j)
-        if j > 0:
-            out.append(f'{"  " * (ind + j)}<body name="{finger}_{j + 1}" pos="{lengths[j - 1]:.6g} 0 0">')
-            depth += 1
-        for ax, a in zip("xyz", ("1 0 0", "0 1 0", "0 0 1"), strict=False):
-            out.append(f'{p}<joint name="{finger}_{j + 1}_{ax}" axis="{a}" range="{-RANGE} {RANGE}"/>')
-        out.append(f'{p}<site name="{names[j]}" size="0.003"/>')
-        out.append(f'{p}<geom name="{finger}_{j + 1}_geom" type="capsule" fromto="0 0 0 {L:.6g} 0 0" size="{RADIUS}"/>')
-    out.append(f'{"  " * (ind + 1 + len(lengths) - 1)}<site name="{names[3]}" pos="{lengths[-1]:.6g} 0 0" size="0.003"/>')
-    for j in range(len(lengths) - 1, -1, -1):
-        out.append(f'{"  " * (ind + j)}</body>')
-    return out
+        for k, (ax, a) in enumerate(zip("xyz", ("1 0 0", "0 1 0", "0 0 1"), strict=True)):
+            pad = "  " * ind
+            if j == 0 and k == 0:
+                place = f' pos="{fmt(root)}" quat="{fmt(quat_x_to(direction))}"'
+            elif k == 0:
+                place = f' pos="{lengths[j - 1]:.6g} 0 0"'
+            else:
+                place = ""
+            out.append(f'{pad}<body name="{finger}_{j + 1}_{ax}"{place}>')
+            if k < 2:
+                out.append(f"{pad}  {inertial}")
+            out.append(f'{pad}  <joint name="{finger}_{j + 1}_{ax}" axis="{a}" range="{-RANGE} {RANGE}"/>')
+            closes.insert(0, f"{pad}</body>")
+            ind += 1
+        pad = "  " * ind
+        out.append(f'{pad}<site name="{names[j]}" size="0.003"/>')
+        out.append(f'{pad}<geom name="{finger}_{j + 1}_geom" type="capsule" fromto="0 0 0 {L:.6g} 0 0" size="{RADIUS}"/>')
+    out.append(f'{"  " * ind}<site name="{names[3]}" pos="{lengths[-1]:.6g} 0 0" size="0.003"/>')
+    return out + closes
 
 
 def joint_names():
@@ -81,14 +89,20 @@ def main():
     (HERE / "skeleton_hand.xml").write_text("\n".join(lines) + "\n")
     # the analytic test's scene, laid out like stages/common/models/scene.py's: table top at z = 0,
     # palm on a floating wrist (slides x y z then hinges x y z), the hand joints, then a box object
-    wrist = ['      <joint name="wrist_tx" type="slide" axis="1 0 0" range="-2 2"/>',
-             '      <joint name="wrist_ty" type="slide" axis="0 1 0" range="-2 2"/>',
-             '      <joint name="wrist_tz" type="slide" axis="0 0 1" range="-2 2"/>',
-             '      <joint name="wrist_rx" axis="1 0 0" range="-6.3 6.3"/>',
-             '      <joint name="wrist_ry" axis="0 1 0" range="-6.3 6.3"/>',
-             '      <joint name="wrist_rz" axis="0 0 1" range="-6.3 6.3"/>']
-    scene = lines[:4] + ['    <geom name="table" type="box" pos="0 0 -0.02" size="0.6 0.6 0.02"/>'] + lines[4:5] + wrist
-    scene += lines[5:-2] + ['    <body name="box" pos="0 0 0.02">', '      <freejoint name="object_free"/>',
+    wrist, close = [], []
+    for k, (name, typ, axis) in enumerate([("wrist_tx", "slide", "1 0 0"), ("wrist_ty", "slide", "0 1 0"),
+                                           ("wrist_tz", "slide", "0 0 1"), ("wrist_rx", "hinge", "1 0 0"),
+                                           ("wrist_ry", "hinge", "0 1 0"), ("wrist_rz", "hinge", "0 0 1")]):
+        pad = "  " * (2 + k)
+        rng = "-2 2" if typ == "slide" else "-6.3 6.3"
+        wrist += [f'{pad}<body name="{name}">',
+                  f'{pad}  <inertial pos="0 0 0" mass="0.01" diaginertia="1e-5 1e-5 1e-5"/>',
+                  f'{pad}  <joint name="{name}" type="{typ}" axis="{axis}" range="{rng}"/>']
+        close.insert(0, f"{pad}</body>")
+    pad = "  " * 6
+    hand_body = [pad + ln for ln in lines[4:-2]]
+    scene = lines[:4] + ['    <geom name="table" type="plane" size="0.6 0.6 0.01"/>'] + wrist + hand_body + close
+    scene += ['    <body name="box" pos="0 0 0.02">', '      <freejoint name="object_free"/>',
                             f'      <geom name="box_geom" type="box" size="{fmt(BOX)}"/>', '    </body>']
     acts = ['  <actuator>'] + [f'    <position name="{j}" joint="{j}" kp="{kp}" kv="{kv}"/>' for j, kp, kv in
                                [(w, 200, 20) for w in ("wrist_tx", "wrist_ty", "wrist_tz")]
