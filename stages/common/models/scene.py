@@ -455,6 +455,9 @@ def build_scene(task: str, hand: str | Path | HandConfig, visual: bool = True) -
             spec.compile()
     except Exception as e:
         raise InputError(cfg.path, None, f"scene {task}-{cfg.name} does not compile: {str(e).splitlines()[0]}") from None
+    # keyframe "home" = default_qpos / default_ctrl (MuJoCo viewers and MJX-only tools use it)
+    q0 = Scene(task, cfg.name, cfg, obj, spec).default_qpos()
+    spec.add_key(name="home", qpos=list(q0), ctrl=list(q0[: 6 + len(cfg.joints)]))
     return Scene(task, cfg.name, cfg, obj, spec)
 
 
