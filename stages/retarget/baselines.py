@@ -17,7 +17,7 @@ from .solver import BASELINE, QP_FAILED, RetargetConfig, Timers, initial_guess, 
 
 
 def _frame_result_arrays(model: SceneModel, Q: np.ndarray, obj_qpos, obj_joint):
-    kps, wp, wq, qpos, pen = [], [], [], [], []
+    kps, wp, wq, qpos, pen, dist = [], [], [], [], [], []
     t0 = time.perf_counter()
     for t, q in enumerate(Q):
         model.set_object(obj_qpos[t, :3], obj_qpos[t, 3:7], None if obj_joint is None else obj_joint[t])
@@ -27,8 +27,11 @@ def _frame_result_arrays(model: SceneModel, Q: np.ndarray, obj_qpos, obj_joint):
         wp.append(p)
         wq.append(qt)
         qpos.append(model.full_qpos(q))
-        pen.append(model.contacts(jacobians=False).max_penetration)
-    return np.array(kps), np.array(wp), np.array(wq), np.array(qpos), np.array(pen), time.perf_counter() - t0
+        c = model.contacts(jacobians=False)
+        pen.append(c.max_penetration)
+        dist.append(c.object_distance(model.margin))
+    return (np.array(kps), np.array(wp), np.array(wq), np.array(qpos), np.array(pen), np.array(dist),
+            time.perf_counter() - t0)
 
 
 class MinkIK:
@@ -92,11 +95,12 @@ def retarget_ik(model: SceneModel, hand, object_qpos, object_joint, human_keypoi
         status.append(BASELINE if ok else QP_FAILED)
         times.append(time.perf_counter() - t0)
     Q = np.array(Q)
-    kps, wp, wq, qpos, pen, _ = _frame_result_arrays(model, Q, object_qpos, object_joint)
+    kps, wp, wq, qpos, pen, dist, _ = _frame_result_arrays(model, Q, object_qpos, object_joint)
     status = np.array(status, int)
     return RetargetResult(q=Q, qpos=qpos, status=status, objective=np.full(T, np.nan), energy=np.full(T, np.nan),
                           penetration=pen, iterations=np.full(T, iterations, int), solve_time=np.array(times),
                           robot_keypoints=kps, wrist_pos=wp, wrist_quat=wq, flagged=status == QP_FAILED,
+                          object_distance=dist,
                           timers=Timers(total=time.perf_counter() - t_all))
 
 
@@ -143,7 +147,8 @@ def retarget_ik_project(model: SceneModel, hand, object_qpos, object_joint, huma
     t0 = time.perf_counter()
     Q = project_out(model, ik.q, object_qpos, object_joint, steps=steps)
     dt = (time.perf_counter() - t0) / len(Q)
-    kps, wp, wq, qpos, pen, _ = _frame_result_arrays(model, Q, object_qpos, object_joint)
+    kps, wp, wq, qpos, pen, dist, _ = _frame_result_arrays(model, Q, object_qpos, object_joint)
     ik.q, ik.qpos, ik.robot_keypoints, ik.wrist_pos, ik.wrist_quat, ik.penetration = Q, qpos, kps, wp, wq, pen
+    ik.object_distance = dist
     ik.solve_time = ik.solve_time + dt
     return ik

@@ -11,6 +11,7 @@ METRICS = (
     ("joint_limit_violation_max", "max joint/wrist limit violation [rad or m]"),
     ("velocity_violation_frames", "frames over a velocity bound"),
     ("keypoint_error_mean_mm", "mean robot-human keypoint distance [mm]"),
+    ("object_distance_median_mm", "median closest hand-object distance [mm]"),
     ("jerk_rms", "RMS joint jerk [rad/s^3]"),
     ("flagged_frames", "flagged frames"),
     ("solve_time_mean_ms", "mean solve time per frame [ms]"),
@@ -28,6 +29,8 @@ def reference_metrics(arrays: dict, meta: dict, tol: float = 1e-6) -> dict[str, 
         "keypoint_error_mean_mm": 1e3 * float(np.mean(np.linalg.norm(
             np.asarray(arrays["robot_keypoints"]) - np.asarray(arrays["human_keypoints"]), axis=-1))),
         "flagged_frames": float(np.sum(arrays["flagged"])),
+        "object_distance_median_mm": (1e3 * float(np.median(arrays["object_distance"]))
+                                      if "object_distance" in arrays else float("nan")),
         "solve_time_mean_ms": 1e3 * float(np.mean(arrays["solve_time"])),
     }
     rng = meta.get("variable_range")

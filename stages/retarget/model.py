@@ -47,6 +47,11 @@ class Contacts:
     def max_penetration(self) -> float:
         return float(max(0.0, -self.phi.min())) if len(self.phi) else 0.0
 
+    def object_distance(self, margin: float) -> float:
+        """Smallest hand-object signed distance [m] (``margin`` when no pair is that close)."""
+        d = self.phi[self.kind == 0]
+        return float(min(d.min(), margin)) if len(d) else float(margin)
+
 
 def _field(obj, name, default=None):
     if isinstance(obj, dict):

@@ -5,6 +5,7 @@ operational frames at their MuJoCo placement in their body."""
 
 from __future__ import annotations
 
+import re
 import tempfile
 from pathlib import Path
 
@@ -17,16 +18,32 @@ from stages.common.errors import InputError
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
+def build_pinocchio_model(xml: str | Path):
+    """Pinocchio model from MJCF text or a path. Keyframes are removed first: they hold the full
+    scene qpos (object included) while Pinocchio's MJCF model holds the robot only."""
+    text = str(xml)
+    folder = None
+    if not text.lstrip().startswith("<"):
+        folder = Path(text).resolve().parent
+        text = Path(text).read_text()
+    text = re.sub(r"<keyframe>.*?</keyframe>|<keyframe\s*/>", "", text, flags=re.S)
+    for where in ([folder] if folder is not None else []) + [None]:
+        try:
+            with tempfile.NamedTemporaryFile("w", suffix=".xml", dir=where, delete=False) as f:
+                f.write(text)
+                tmp = Path(f.name)
+        except OSError:
+            continue
+        try:
+            return pin.buildModelFromMJCF(str(tmp))
+        finally:
+            tmp.unlink(missing_ok=True)
+    raise InputError(None, "scene", "could not write a temporary MJCF for Pinocchio")
+
+
 class PinocchioKinematics:
     def __init__(self, xml: str | Path, mj_model: mujoco.MjModel, var_names, site_ids, body_ids):
-        xml = str(xml)
-        if xml.lstrip().startswith("<"):
-            with tempfile.TemporaryDirectory() as tmp:
-                path = Path(tmp) / "scene.xml"
-                path.write_text(xml)
-                self.model = pin.buildModelFromMJCF(str(path))
-        else:
-            self.model = pin.buildModelFromMJCF(xml)
+        self.model = build_pinocchio_model(xml)
         md = self.model
         self.data = md.createData()
         self.q_idx, self.v_idx = [], []

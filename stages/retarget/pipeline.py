@@ -187,6 +187,8 @@ def reference_arrays(res: RetargetResult, inp: RetargetInputs, model: SceneModel
     }
     if fingertips:
         arrays["fingertip_pos"] = np.array(tips)
+    if res.object_distance is not None:
+        arrays["object_distance"] = res.object_distance
     return arrays
 
 

@@ -57,6 +57,7 @@ class FrameResult:
     energy: float
     penetration: float
     iterations: int
+    object_distance: float
     time: float
 
 
@@ -86,6 +87,7 @@ class RetargetResult:
     wrist_pos: np.ndarray
     wrist_quat: np.ndarray
     flagged: np.ndarray
+    object_distance: np.ndarray | None = None   # (T,) closest hand-object signed distance [m]
     timers: Timers = field(default_factory=Timers)
 
 
@@ -225,6 +227,7 @@ class InteractionMeshRetargeter:
             contacts = model.contacts(jacobians=False)
         return FrameResult(q=q, status=status, objective=cost, energy=lap.energy(lin.keypoints),
                            penetration=contacts.max_penetration, iterations=it,
+                           object_distance=contacts.object_distance(model.margin),
                            time=time.perf_counter() - t_start)
 
 
@@ -285,6 +288,7 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
         solve_time=np.array([r.time for r in out]), robot_keypoints=np.array(kps),
         wrist_pos=np.array(wpos), wrist_quat=np.array(wquat),
         flagged=(status == QP_FAILED) | (pen > cfg.penetration_tol), timers=timers,
+        object_distance=np.array([r.object_distance for r in out]),
     )
 
 
