@@ -77,13 +77,17 @@ def test_skeleton_hand_recovers_the_demo_within_1mm(skeleton):
     # ground truth is penetration-free
     sm.forward(q[0])
     assert sm.contacts().max_penetration == 0.0
-    res = run_skeleton(skeleton, kp, kp21)
+    # lambda ||q_t - q_{t-1}||^2 makes the solution lag a moving target by ~ lambda * velocity:
+    # with lambda = 1e-4 the skeleton tracks within 1 mm; the default (1e-3) within 2 mm
+    res = run_skeleton(skeleton, kp, kp21, RetargetConfig(smooth_weight=1e-4))
     err = np.linalg.norm(res.robot_keypoints - kp, axis=-1)
     assert err.max() < 1e-3, err.max(axis=1)
     assert res.penetration.max() <= 2e-3
     assert not res.flagged.any()
     # wrist pose recovered too (palm frame = human wrist frame for this hand)
     assert np.abs(res.q[:, :3] - q[:, :3]).max() < 1e-3
+    default = run_skeleton(skeleton, kp, kp21)
+    assert np.linalg.norm(default.robot_keypoints - kp, axis=-1).max() < 2e-3
 
 
 def test_non_penetration_holds_when_the_demo_pushes_into_the_object(skeleton):

@@ -68,6 +68,7 @@ def test_interaction_mesh_on_synthetic_demo(motions, task, hand):
     assert im["joint_limit_violation_max"] <= 1e-9
     assert im["velocity_violation_frames"] == 0
     assert im["flagged_frames"] == 0
+    assert im["jerk_rms"] < 2.0 * ik["jerk_rms"]  # smooth: no frame-to-frame chatter (measured 0.15-1.3x)
     for r in rows.values():  # the baselines' penetration is reported beside it
         assert np.isfinite(r["penetration_max_mm"])
 

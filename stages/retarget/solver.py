@@ -32,7 +32,8 @@ class RetargetConfig:
     rate_hz: float = 120.0
     first_iterations: int = 50
     iterations: int = 10
-    smooth_weight: float = 1e-5          # lambda of lambda ||q_t - q_{t-1}||^2 [cost/(unit of q)^2]
+    smooth_weight: float = 1e-3          # lambda of lambda ||q_t - q_{t-1}||^2 [cost/(unit of q)^2]
+    first_smooth_weight: float = 1e-7    # the first frame's pull towards its initial guess (null space only)
     object_weight: float = 1.0           # Laplacian weight of the object keypoint vertices
     damping: float = 1e-8                # Levenberg-Marquardt term on the step
     trust_linear: float = 0.02           # trust region on the wrist translation step [m]
@@ -180,7 +181,8 @@ class InteractionMeshRetargeter:
         self.timers.delaunay += time.perf_counter() - t0
         w = np.concatenate([np.full(mesh.num_object, cfg.object_weight), model.keypoint_weights])
         lap = LaplacianTask(mesh, w)
-        tasks = [lap, SmoothnessTask(q_init if q_prev is None else q_prev, cfg.smooth_weight)]
+        tasks = [lap, SmoothnessTask(q_init, cfg.first_smooth_weight) if q_prev is None
+                 else SmoothnessTask(q_prev, cfg.smooth_weight)]
         boxes = [self.joint_limit, TrustRegion(self.radius)]
         if q_prev is not None:
             boxes.append(VelocityLimit(q_prev, self.vmax, self.dt))
@@ -207,15 +209,19 @@ class InteractionMeshRetargeter:
             lin_try = self.linearize(q_try)
             contacts_try = model.contacts() if cfg.constraints else None
             pen_try = contacts_try.max_penetration if contacts_try is not None else 0.0
-            if pen_try > max(pen, cfg.accept_penetration):
-                # the linearised constraints were too optimistic: shrink the step, keep the iterate
-                radius = 0.5 * radius
-                if radius.max() < 1e-7:
-                    break
+            new_cost = self.cost(tasks, lin_try)
+            deeper = pen_try > max(pen, cfg.accept_penetration)
+            worse = new_cost > cost and not (pen > cfg.clearance and pen_try < pen)
+            if deeper or worse:
+                # the linearisation was too optimistic (constraints or cost): shrink the trust
+                # region and retry from the same iterate
+                radius = 0.25 * radius
                 self.linearize(q)
+                if radius.max() < 1e-6 and pen <= cfg.clearance:
+                    status = SOLVED
+                    break
                 continue
             radius = np.minimum(2.0 * radius, self.radius)
-            new_cost = self.cost(tasks, lin_try)
             q, lin, contacts, pen = q_try, lin_try, contacts_try, pen_try
             improved = cost - new_cost > cfg.ftol * cost + cfg.atol
             cost = new_cost
