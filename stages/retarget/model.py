@@ -330,28 +330,24 @@ class SceneModel:
         xpos, xmat = self.d.geom_xpos, self.d.geom_xmat
         tfs = {int(g): coal.Transform3s(xmat[g].reshape(3, 3), xpos[g]) for g in used}
         shapes, req, res = self.shapes, self._req, self._res
-        phis, p1s, p2s, nrms, keep = [], [], [], [], []
-        for k, (gh, ge) in enumerate(zip(gh_all.tolist(), ge_all.tolist(), strict=False)):
+        N = len(gh_all)
+        PHI, P1, P2, NRM = np.empty(N), np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3))
+        for k, (gh, ge) in enumerate(zip(gh_all.tolist(), ge_all.tolist(), strict=True)):
             res.clear()
-            phi = coal.distance(shapes[gh], tfs[gh], shapes[ge], tfs[ge], req, res)
-            if phi < margin:
-                phis.append(phi)
-                p1s.append(res.getNearestPoint1().copy())  # views into res: copy
-                p2s.append(res.getNearestPoint2().copy())
-                nrms.append(res.normal.copy())
-                keep.append(k)
-        n = len(phis)
-        phi = np.array(phis, float)
-        p1 = np.array(p1s, float).reshape(n, 3)
-        nrm = np.array(nrms, float).reshape(n, 3)
+            PHI[k] = coal.distance(shapes[gh], tfs[gh], shapes[ge], tfs[ge], req, res)
+            P1[k] = res.getNearestPoint1()  # copied into the buffers (they are views into res)
+            P2[k] = res.getNearestPoint2()
+            NRM[k] = res.normal
+        keep = np.nonzero(PHI < margin)[0]
+        n = len(keep)
+        phi, p1, nrm = PHI[keep], P1[keep], NRM[keep]
         nn = np.linalg.norm(nrm, axis=1)
         bad = nn < 1e-12
         if bad.any():  # no normal reported: fall back to the witness direction
-            dp = np.array(p2s, float).reshape(n, 3)[bad] - p1[bad]
+            dp = P2[keep][bad] - p1[bad]
             nrm[bad] = dp
             nn[bad] = np.maximum(np.linalg.norm(dp, axis=1), 1e-12)
         nrm = nrm / nn[:, None]
-        keep = np.array(keep, int)
         pairs = np.stack([gh_all[keep], ge_all[keep]], axis=1) if n else np.zeros((0, 2), int)
         kind = self.env_kind[ei[keep]] if n else np.zeros(0, int)
         self.timers["distances"] += time.perf_counter() - t0
