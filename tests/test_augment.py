@@ -136,6 +136,7 @@ def _write_reference(path, scene, T=90):
     m = scene.mj_model()
     L = scene_layout(m, scene.cfg.palm_body)
     arrays, meta = synthetic_reference(m, L, num_frames=T, qpos=scene.default_qpos())
+    meta.update(pickup_index=T // 3, use_index=2 * T // 3)
     arrays["object_pos"] = arrays["object_pos"] + np.linspace(0, 1, T)[:, None] * [0.0, 0.0, 0.1]
     arrays["object_keypoints"] = arrays["object_keypoints"] + np.linspace(0, 1, T)[:, None, None] * [0.0, 0.0, 0.1]
     arrays["qpos"][:, L.object_qadr:L.object_qadr + 3] = arrays["object_pos"]

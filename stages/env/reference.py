@@ -259,6 +259,25 @@ def default_keypoints_local(m: mujoco.MjModel, layout: SceneLayout, n: int = 50)
     return pts[idx], parts[idx]
 
 
+def default_pose(m: mujoco.MjModel, layout: SceneLayout, clearance: float = 0.08) -> np.ndarray:
+    """A resting pose for a bare scene file: its first keyframe if it has one, else ``qpos0`` with
+    the wrist raised until the hand's lowest collision geom (bounding sphere) is ``clearance``
+    above the object's highest one."""
+    if m.nkey > 0:
+        return m.key_qpos[0].copy()
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    mujoco.mj_kinematics(m, d)
+    coll = (m.geom_contype | m.geom_conaffinity) > 0
+    rob = [g for g in layout.robot_geoms if coll[g]]
+    obj = [g for g in layout.object_geoms if coll[g]]
+    low = min(d.geom_xpos[g][2] - m.geom_rbound[g] for g in rob)
+    top = max(d.geom_xpos[g][2] + m.geom_rbound[g] for g in obj) if obj else 0.0
+    q = m.qpos0.copy()
+    q[2] += top + clearance - low  # wrist_tz
+    return q
+
+
 def synthetic_reference(m: mujoco.MjModel, layout: SceneLayout, num_frames: int = 120, rate_hz: float = 120.0,
                         keypoints: tuple[np.ndarray, np.ndarray] | None = None, qpos: np.ndarray | None = None,
                         settle_steps: int = 0) -> tuple[dict, dict]:
@@ -266,7 +285,7 @@ def synthetic_reference(m: mujoco.MjModel, layout: SceneLayout, num_frames: int 
     scene's default pose (``qpos0`` or ``qpos``) still; with ``settle_steps`` the pose is first
     simulated under the wrist/hand position controllers so the object rests on the table."""
     d = mujoco.MjData(m)
-    d.qpos[:] = m.qpos0 if qpos is None else qpos
+    d.qpos[:] = default_pose(m, layout) if qpos is None else qpos
     if settle_steps:
         d.ctrl[:] = d.qpos[:m.nu]
         for _ in range(settle_steps):
@@ -293,5 +312,6 @@ def synthetic_reference(m: mujoco.MjModel, layout: SceneLayout, num_frames: int 
         "object_joint": np.full(T, theta),
         "object_keypoints": rep(kp),
     }
-    meta = {"rate_hz": rate_hz, "pickup_index": T // 3, "use_index": 2 * T // 3}
+    # nothing is picked up: w(t) = 1 throughout, so an augmentation is a rigid planar offset
+    meta = {"rate_hz": rate_hz, "pickup_index": T - 1, "use_index": T - 1}
     return arrays, meta

@@ -163,7 +163,8 @@ class TrackingEnv(Env):
         return pos, quat, th, lin, ang, kp
 
     def fingertip_table_force(self, data):
-        """Sum of normal forces of fingertip-table contacts (pyramidal cone)."""
+        """Sum of normal forces of fingertip-table contacts (pyramidal cone) [N]; the step
+        reports the largest over its physics substeps (a bounce can end a step contact-free)."""
         if len(self._tips_geoms) == 0 or len(self._table_geoms) == 0:
             return jnp.zeros(())
         c = data._impl.contact
@@ -330,22 +331,25 @@ class TrackingEnv(Env):
 
         data = data.replace(ctrl=target)
 
-        def substep(d, _):
-            return mjx.step(model, d), None
+        tc = cfg.termination
+        use_force = tc.fingertip_table_force > 0
 
-        data, _ = jax.lax.scan(substep, data, None, length=dec)
+        def substep(d, _):
+            d = mjx.step(model, d)
+            return d, (self.fingertip_table_force(d) if use_force else jnp.zeros(()))
+
+        data, forces = jax.lax.scan(substep, data, None, length=dec)
+        force = jnp.max(forces)  # the largest fingertip-table force over the physics substeps
 
         pos, quat, th, lin, ang, kp = self.object_state(data)
         wpos, wquat = data.xpos[L.palm_body], data.xquat[L.palm_body]
         errs = rew.errors(kp, f["object_keypoints"], lin, f["object_lin_vel"], ang, f["object_ang_vel"], wpos,
                           f["wrist_pos"], jmath.quat_angle(wquat, f["wrist_quat"]), a, info["last_action"])
-        tc = cfg.termination
-        force = self.fingertip_table_force(data) if tc.fingertip_table_force > 0 else jnp.zeros(())
         term = {
             "workspace": jnp.any(pos < jnp.asarray(tc.workspace_min)) | jnp.any(pos > jnp.asarray(tc.workspace_max)),
             "hand_far": jnp.linalg.norm(wpos - pos) > tc.hand_object_distance,
             "keypoint_error": errs["object_keypoints"] > tc.keypoint_error,
-            "fingertip_force": (force > tc.fingertip_table_force) if tc.fingertip_table_force > 0 else jnp.zeros((), bool),
+            "fingertip_force": (force > tc.fingertip_table_force) if use_force else jnp.zeros((), bool),
             "nan": ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))),
         }
         terminated = jnp.zeros((), bool)
@@ -396,9 +400,11 @@ def wrap_for_training(env: TrackingEnv):
 
 
 def make_env(task: str, hand: str, scene_xml: str | Path | None = None, reference: str | Path | None = None,
-             cfg=None, synthetic_frames: int = 240, palm_body: str | None = None, fingertip_sites=None):
+             cfg=None, synthetic_frames: int = 240, palm_body: str | None = None, fingertip_sites=None,
+             settle_steps: int = 240):
     """Build the env from a scene MJCF file (or ``build_scene(task, hand)``) and a reference.npz
-    (or, if none, a synthetic still reference holding the scene's default pose).
+    (or, if none, a synthetic still reference holding the scene's default pose after
+    ``settle_steps`` physics steps, so the object lies as it physically rests).
 
     With ``scene_xml`` only numpy/MuJoCo/MJX/brax are imported (the bare GPU machine path)."""
     from .config import default_config
@@ -421,5 +427,6 @@ def make_env(task: str, hand: str, scene_xml: str | Path | None = None, referenc
         arrays, meta = read_reference_npz(reference)
     else:
         layout = scene_layout(m, palm_body, fingertip_sites)
-        arrays, meta = synthetic_reference(m, layout, num_frames=synthetic_frames, qpos=qpos0)
+        arrays, meta = synthetic_reference(m, layout, num_frames=synthetic_frames, qpos=qpos0,
+                                           settle_steps=settle_steps)
     return TrackingEnv(m, arrays, meta, cfg, palm_body=palm_body, fingertip_sites=fingertip_sites)
