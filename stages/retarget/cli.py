@@ -89,14 +89,19 @@ def main():
 @click.option("--scene", "scene_path", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Scene MJCF (default: built from the task and hand).")
 @click.option("--strict", is_flag=True, help="Exit 1 when any frame is flagged.")
+@click.option("--qp-solver", type=click.Choice(["osqp", "daqp"]), default="osqp", show_default=True,
+              help="qpsolvers backend of the SQP's QPs (daqp: dense active set, faster on small QPs).")
 @force_option
 @run_cli
-def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, force):
+def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_solver, force):
     """Retarget DEMO (a demo MCAP) into a reference NPZ."""
     from stages.common.artifacts import check_output
 
+    from .solver import RetargetConfig
+
     check_output(out, force)
-    arrays, meta, res, cfgd = retarget_demo(demo, task, hand_name, method, frames, scene_path)
+    arrays, meta, res, cfgd = retarget_demo(demo, task, hand_name, method, frames, scene_path,
+                                            cfg=RetargetConfig(qp_solver=qp_solver))
     config = {"task": task, "hand": hand_name, "method": method, "frames": frames, **cfgd}
     inputs = [demo] + ([scene_path] if scene_path else [])
     write_npz(out, KIND, arrays, provenance("retarget", config, inputs), meta, force=force)

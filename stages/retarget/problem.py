@@ -124,7 +124,7 @@ class QP:
     h: np.ndarray | None
     lb: np.ndarray
     ub: np.ndarray
-    cost0: float                   # sum ||r||^2 at dq = 0
+    cost0: float                   # sum ||r||^2 at dq = 0 (P, c are scaled; cost0 is not)
 
 
 def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.0) -> QP:
@@ -147,23 +147,38 @@ def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.
         if len(h):
             Gs.append(G)
             hs.append(h)
-    G = sp.csc_matrix(np.vstack(Gs)) if Gs else None
+    G = np.vstack(Gs) if Gs else None
     h = np.concatenate(hs) if hs else None
-    return QP(sp.csc_matrix(H), c, G, h, lb, ub, float(r @ r))
+    if G is not None and np.all(np.isfinite(lb)) and np.all(np.isfinite(ub)):
+        # rows that no dq in the box can violate are redundant: drop them (same solution)
+        worst = np.maximum(G * lb, G * ub).sum(axis=1)
+        active = worst > h
+        G, h = G[active], h[active]
+        if not len(h):
+            G = h = None
+    # the QP's objective is scaled to a unit largest curvature (same minimiser, better conditioned ADMM)
+    scale = 1.0 / max(float(np.max(np.diag(H))), 1e-12)
+    return QP(sp.csc_matrix(H * scale), c * scale, None if G is None else sp.csc_matrix(G), h, lb, ub,
+              float(r @ r))
 
 
 OSQP_SETTINGS = dict(eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polishing=False, verbose=False, raise_error=False)
 
 
-def solve_qp(qp: QP, settings: dict | None = None) -> np.ndarray | None:
-    """Solve with OSQP through qpsolvers; None when the QP is infeasible or the solver fails.
-    Crossed boxes (lb > ub: the previous iterate violates a bound) count as infeasible."""
+def solve_qp(qp: QP, settings: dict | None = None, solver: str = "osqp") -> np.ndarray | None:
+    """Solve with OSQP (default; or another qpsolvers backend, e.g. "daqp") through qpsolvers;
+    None when the QP is infeasible or the solver fails. Crossed boxes (lb > ub: the previous
+    iterate violates a bound) count as infeasible."""
     if np.any(qp.lb > qp.ub + 1e-12):
         return None
-    kw = dict(OSQP_SETTINGS)
+    kw = dict(OSQP_SETTINGS) if solver == "osqp" else {}
     kw.update(settings or {})
     try:
-        x = qpsolvers.solve_qp(qp.P, qp.c, qp.G, qp.h, lb=qp.lb, ub=qp.ub, solver="osqp", **kw)
+        if solver != "osqp":  # dense active-set backends take dense matrices
+            x = qpsolvers.solve_qp(qp.P.toarray(), qp.c, None if qp.G is None else qp.G.toarray(), qp.h,
+                                   lb=qp.lb, ub=qp.ub, solver=solver, **kw)
+        else:
+            x = qpsolvers.solve_qp(qp.P, qp.c, qp.G, qp.h, lb=qp.lb, ub=qp.ub, solver="osqp", **kw)
     except Exception:  # noqa: BLE001 - any solver failure is a failed QP, handled by the caller
         return None
     if x is None or not np.all(np.isfinite(x)):

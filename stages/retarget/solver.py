@@ -48,6 +48,7 @@ class RetargetConfig:
     ftol: float = 1e-4                   # stop when the relative cost decrease is below this
     atol: float = 1e-12                  # ... or the absolute decrease below this
     constraints: bool = True             # non-penetration on/off (off only for ablations)
+    qp_solver: str = "osqp"              # qpsolvers backend ("daqp": dense active set, faster here)
 
 
 @dataclass
@@ -197,10 +198,10 @@ class InteractionMeshRetargeter:
             ineq = [NonPenetration(contacts, cfg.clearance)] if cfg.constraints else []
             boxes[1] = TrustRegion(radius)
             t0 = time.perf_counter()
-            dq = solve_qp(build_qp(lin, tasks, boxes, ineq, cfg.damping))
+            dq = solve_qp(build_qp(lin, tasks, boxes, ineq, cfg.damping), solver=cfg.qp_solver)
             if dq is None:  # retry without the trust region before giving up on this frame
                 dq = solve_qp(build_qp(lin, tasks, [b for b in boxes if not isinstance(b, TrustRegion)],
-                                       ineq, cfg.damping))
+                                       ineq, cfg.damping), solver=cfg.qp_solver)
             self.timers.qp += time.perf_counter() - t0
             if dq is None:
                 status = QP_FAILED
