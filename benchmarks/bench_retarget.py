@@ -3,7 +3,7 @@
 0.1 m), and the time split (kinematics, distances, QP, Delaunay). Prints a table; writes
 benchmarks/results/retarget.json.
 
-    .venv/bin/python benchmarks/bench_retarget.py [--task scissors] [--hand leap] [--seconds 2] [--demo DEMO.mcap]
+    .venv/bin/python benchmarks/bench_retarget.py [--task scissors] [--hands leap,wuji] [--seconds 2] [--demo DEMO.mcap]
 
 Without --demo the synthetic ground-truth demo of `stages.synth.tasks` is used, sliced from the
 grasp on (the contact-rich part: grasp, lift and use).
@@ -57,36 +57,19 @@ def slice_demo(demo, t0: float, t1: float):
                    object_joint=None if demo.object_joint is None else demo.object_joint[k])
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--task", default="scissors")
-    ap.add_argument("--hand", default="leap")
-    ap.add_argument("--seconds", type=float, default=2.0, help="demo seconds retargeted (at 120 Hz)")
-    ap.add_argument("--demo", default=None, help="a demo MCAP instead of the synthetic one")
-    ap.add_argument("--out", default=str(RESULTS / "retarget.json"))
-    args = ap.parse_args()
-    warnings.filterwarnings("ignore")
-    core = pin_one_core()
-
-    from stages.common.demo import read_demo
+def bench_pair(task: str, hand: str, demo, seconds: float, qp_solver: str = "osqp") -> dict:
     from stages.common.models.scene import build_scene
     from stages.retarget.model import SceneModel
     from stages.retarget.pipeline import prepare_inputs, run_method
     from stages.retarget.solver import RetargetConfig
 
-    if args.demo:
-        demo, _start = read_demo(args.demo), None
-        t0 = float(demo.t[0])
-    else:
-        demo, phases = synthetic_demo(args.task)
-        t0 = float(phases.get("approach", (0.0, 0.0))[1]) - 0.2
-    demo = slice_demo(demo, t0, t0 + args.seconds)
-    scene = build_scene(args.task, args.hand)
+    scene = build_scene(task, hand)
     model = SceneModel.from_scene(scene)
-    cfg = RetargetConfig()
+    cfg = RetargetConfig(qp_solver=qp_solver)
     inp = prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, cfg.rate_hz)
     rows = {}
-    for method in ("interaction-mesh", "ik", "ik-project"):
+    methods = ("interaction-mesh", "ik", "ik-project") if qp_solver == "osqp" else ("interaction-mesh",)
+    for method in methods:
         c0, w0 = time.process_time(), time.perf_counter()
         res = run_method(method, model, scene.cfg, inp, cfg)
         cpu, wall = time.process_time() - c0, time.perf_counter() - w0
@@ -102,22 +85,53 @@ def main() -> None:
             row["split_ms_per_frame"] = {k: 1e3 * v / T for k, v in row["split_s"].items()}
             model.forward(res.q[len(res.q) // 2])
             row["contact_pairs_mid_frame"] = int(len(model.contacts().phi))
+            row["qp_solver"] = qp_solver
         rows[method] = row
-    im = rows["interaction-mesh"]
-    print(f"retarget {args.task}/{args.hand}: {im['frames']} frames at 120 Hz, one core (cpu {core})")
-    print(f"{'method':18s} {'fps(cpu)':>9s} {'fps(wall)':>9s} {'pen max mm':>11s} {'energy':>10s} {'iters':>6s}")
-    for k, r in rows.items():
-        print(f"{k:18s} {r['fps_cpu']:9.1f} {r['fps_wall']:9.1f} {r['penetration_max_mm']:11.3f} "
-              f"{r['laplacian_energy_mean']:10.3e} {r['iterations_mean']:6.2f}")
-    print("interaction-mesh time split [ms/frame]: "
-          + ", ".join(f"{k} {v:.2f}" for k, v in im["split_ms_per_frame"].items()))
-    ok = im["fps_cpu"] >= TARGET_FPS
-    print(f"target >= {TARGET_FPS:.0f} frames/s (CPU time): {'met' if ok else 'NOT met'}")
-    out = {"benchmark": "retarget", "task": args.task, "hand": args.hand, "target_fps": TARGET_FPS,
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", default="scissors")
+    ap.add_argument("--hands", default="leap,wuji")
+    ap.add_argument("--seconds", type=float, default=2.0, help="demo seconds retargeted (at 120 Hz)")
+    ap.add_argument("--demo", default=None, help="a demo MCAP instead of the synthetic one")
+    ap.add_argument("--out", default=str(RESULTS / "retarget.json"))
+    args = ap.parse_args()
+    warnings.filterwarnings("ignore")
+    core = pin_one_core()
+
+    from stages.common.demo import read_demo
+
+    if args.demo:
+        demo = read_demo(args.demo)
+        t0 = float(demo.t[0])
+    else:
+        demo, phases = synthetic_demo(args.task)
+        t0 = float(phases.get("approach", (0.0, 0.0))[1]) - 0.2
+    demo = slice_demo(demo, t0, t0 + args.seconds)
+    results, ok = {}, True
+    for hand in args.hands.split(","):
+        rows = bench_pair(args.task, hand, demo, args.seconds)
+        rows["interaction-mesh (daqp)"] = bench_pair(args.task, hand, demo, args.seconds, "daqp")["interaction-mesh"]
+        results[hand] = rows
+        im = rows["interaction-mesh"]
+        ok = ok and im["fps_cpu"] >= TARGET_FPS
+        print(f"retarget {args.task}/{hand}: {im['frames']} frames at 120 Hz, one core (cpu {core})")
+        print(f"{'method':24s} {'fps(cpu)':>9s} {'fps(wall)':>9s} {'pen max mm':>11s} {'energy':>10s} {'iters':>6s}")
+        for k, r in rows.items():
+            print(f"{k:24s} {r['fps_cpu']:9.1f} {r['fps_wall']:9.1f} {r['penetration_max_mm']:11.3f} "
+                  f"{r['laplacian_energy_mean']:10.3e} {r['iterations_mean']:6.2f}")
+        for k in ("interaction-mesh", "interaction-mesh (daqp)"):
+            print(f"{k} time split [ms/frame]: "
+                  + ", ".join(f"{n} {v:.2f}" for n, v in rows[k]["split_ms_per_frame"].items())
+                  + f"; contact pairs {rows[k]['contact_pairs_mid_frame']}")
+    print(f"target >= {TARGET_FPS:.0f} frames/s (CPU time, OSQP) on every hand: {'met' if ok else 'NOT met'}")
+    out = {"benchmark": "retarget", "task": args.task, "seconds": args.seconds, "target_fps": TARGET_FPS,
            "target_met": bool(ok), "machine": {"platform": platform.platform(), "python": platform.python_version(),
                                                "cpu_pinned": core, "threads": 1},
            "note": "fps_cpu = frames / process CPU time (the machine is shared, so wall time includes waiting)",
-           "methods": rows}
+           "hands": results}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2, sort_keys=True) + "\n")
     print(f"wrote {args.out}")
