@@ -10,9 +10,29 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from ml_collections import ConfigDict
 
 from . import curriculum, reward
+
+try:
+    from ml_collections import ConfigDict
+except ImportError:  # a bare GPU image: a minimal attribute dict with the same use
+    class ConfigDict(dict):
+        def __init__(self, d=None, type_safe=True):
+            super().__init__()
+            for k, v in (d or {}).items():
+                self[k] = ConfigDict(v) if isinstance(v, dict) and not isinstance(v, ConfigDict) else v
+
+        def __getattr__(self, k):
+            try:
+                return self[k]
+            except KeyError:
+                raise AttributeError(k) from None
+
+        def __setattr__(self, k, v):
+            self[k] = v
+
+        def to_dict(self):
+            return {k: v.to_dict() if isinstance(v, ConfigDict) else v for k, v in self.items()}
 
 TASKS = ("scissors", "screwdriver")
 HANDS = ("leap", "wuji")
