@@ -125,6 +125,11 @@ class QP:
     lb: np.ndarray
     ub: np.ndarray
     cost0: float                   # sum ||r||^2 at dq = 0 (P, c are scaled; cost0 is not)
+    scale: float = 1.0             # P, c = scale * (the cost's Hessian and gradient)
+
+    def predicted_decrease(self, dq: np.ndarray) -> float:
+        """Decrease of the linearised cost for the step dq."""
+        return -float(0.5 * dq @ (self.P @ dq) + self.c @ dq) / self.scale
 
 
 def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.0) -> QP:
@@ -159,7 +164,7 @@ def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.
     # the QP's objective is scaled to a unit largest curvature (same minimiser, better conditioned ADMM)
     scale = 1.0 / max(float(np.max(np.diag(H))), 1e-12)
     return QP(sp.csc_matrix(H * scale), c * scale, None if G is None else sp.csc_matrix(G), h, lb, ub,
-              float(r @ r))
+              float(r @ r), scale)
 
 
 OSQP_SETTINGS = dict(eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polishing=False, verbose=False, raise_error=False)

@@ -198,13 +198,17 @@ class InteractionMeshRetargeter:
             ineq = [NonPenetration(contacts, cfg.clearance)] if cfg.constraints else []
             boxes[1] = TrustRegion(radius)
             t0 = time.perf_counter()
-            dq = solve_qp(build_qp(lin, tasks, boxes, ineq, cfg.damping), solver=cfg.qp_solver)
+            qp = build_qp(lin, tasks, boxes, ineq, cfg.damping)
+            dq = solve_qp(qp, solver=cfg.qp_solver)
             if dq is None:  # retry without the trust region before giving up on this frame
-                dq = solve_qp(build_qp(lin, tasks, [b for b in boxes if not isinstance(b, TrustRegion)],
-                                       ineq, cfg.damping), solver=cfg.qp_solver)
+                qp = build_qp(lin, tasks, [b for b in boxes if not isinstance(b, TrustRegion)], ineq, cfg.damping)
+                dq = solve_qp(qp, solver=cfg.qp_solver)
             self.timers.qp += time.perf_counter() - t0
             if dq is None:
                 status = QP_FAILED
+                break
+            if pen <= cfg.clearance and qp.predicted_decrease(dq) <= cfg.ftol * cost + cfg.atol:
+                status = SOLVED  # even the linearised problem cannot improve: converged
                 break
             q_try = q + dq
             lin_try = self.linearize(q_try)
