@@ -123,3 +123,28 @@ def test_pinocchio_kinematics_match_mujoco_on_the_scene(hand):
     assert np.abs(pm.keypoint_jacobians() - mm.keypoint_jacobians()).max() < 1e-9
     c1, c2 = pm.contacts(), mm.contacts()
     assert len(c1.phi) > 0 and np.abs(c1.jac - c2.jac).max() < 1e-9
+
+
+@pytest.mark.slow
+def test_cli_flags_infeasible_frames_and_strict_fails(motions, tmp_path):
+    """The object teleports into the palm (faster than the hand's velocity bounds allow it to get
+    out of the way): those frames are flagged, a warning is printed, exit 0; --strict exits 1."""
+    from stages.retarget.cli import main
+
+    m = motions["scissors"]
+    d = demo_of(m)
+    i0 = 40  # during the approach, hand above the scissors
+    d.object_pos[i0 + 1:] = d.hand_keypoints[i0 + 1:, 9] - [0.0, 0.0, 0.01]  # into the palm at the middle MCP
+    demo_path = tmp_path / "demo.mcap"
+    write_demo(demo_path, d, provenance("synth"))
+    args = ["run", str(demo_path), "--task", "scissors", "--hand", "leap", "--frames", str(4 * (i0 + 3)),
+            "--out", str(tmp_path / "ref.npz")]
+    runner = CliRunner()
+    r = runner.invoke(main, args)
+    assert r.exit_code == 0, r.output
+    assert "warning:" in r.output and "flagged" in r.output
+    art = read_npz(tmp_path / "ref.npz", "reference")
+    flagged = np.nonzero(art.data["flagged"])[0]
+    assert len(flagged) > 0 and flagged.min() >= 4 * i0 and art.meta["flagged_frames"] == flagged.tolist()
+    r = runner.invoke(main, args + ["--force", "--strict"])
+    assert r.exit_code == 1
