@@ -251,3 +251,27 @@ def test_pinocchio_and_mujoco_kinematics_agree(skeleton):
     c1, c2 = sm.contacts(), mj.contacts()
     assert len(c1.phi) > 5 and np.array_equal(c1.pairs, c2.pairs)
     assert np.abs(c1.jac - c2.jac).max() < 1e-10
+
+
+def test_reference_metrics_on_constructed_arrays():
+    from stages.retarget.metrics import reference_metrics
+
+    T, rate = 10, 120.0
+    t = np.arange(T) / rate
+    wrist = np.zeros((T, 6))
+    joints = np.zeros((T, 2))
+    joints[:, 0] = 0.5 * t ** 3            # jerk = 3 rad/s^3 exactly
+    joints[6, 1] = 1.2                     # above the upper limit 1.0 by 0.2, and a jump
+    arrays = {"t": t, "wrist_qpos": wrist, "joint_pos": joints, "max_penetration": np.r_[0.003, np.zeros(T - 1)],
+              "laplacian_energy": np.full(T, 2.0), "robot_keypoints": np.zeros((T, 3, 3)),
+              "human_keypoints": np.full((T, 3, 3), [0.0, 0.0, 0.004]), "flagged": np.zeros(T, bool),
+              "solve_time": np.full(T, 0.01)}
+    meta = {"rate_hz": rate, "variable_range": [[-1, 1]] * 6 + [[-1.0, 1.0]] * 2, "velocity_limit": [1.0] * 8}
+    m = reference_metrics(arrays, meta)
+    assert m["penetration_max_mm"] == pytest.approx(3.0) and m["penetration_mean_mm"] == pytest.approx(0.3)
+    assert m["joint_limit_violation_max"] == pytest.approx(0.2)
+    assert m["velocity_violation_frames"] == 2     # into and out of the 1.2 rad spike at 120 Hz
+    assert m["keypoint_error_mean_mm"] == pytest.approx(4.0)
+    assert m["laplacian_energy_mean"] == 2.0 and m["solve_time_mean_ms"] == pytest.approx(10.0)
+    arrays["joint_pos"] = joints * [1.0, 0.0]  # only the cubic: jerk 3 rad/s^3 on one of two joints
+    assert reference_metrics(arrays, meta)["jerk_rms"] == pytest.approx(3.0 / np.sqrt(2.0), rel=1e-6)
