@@ -118,13 +118,17 @@ def test_gap_filling_and_flags(rig, truth):
     k = 8  # index tip
     uvc[10:13, 1:, k] = np.nan      # 3 frames seen by one view only: short gap
     uvc[30:46, :, k] = np.nan       # 16 frames unseen: long gap
-    uvc[0:2, :, 4] = np.nan         # thumb tip unseen at the start: cannot interpolate
+    uvc[0:2, :, 4] = np.nan         # thumb tip unseen at the start: held from frame 2
+    uvc[-9:, :, 12] = np.nan        # middle tip unseen for the last 9 frames: too long to hold
     res = triangulate(uvc, cams, TriangulationConfig(max_gap=5))
     f = res.flags
     assert np.all(f[10:13, k] == FILLED) and np.all(np.isfinite(res.keypoints[10:13, k]))
     assert np.all(f[30:46, k] == MISSING) and np.all(np.isnan(res.keypoints[30:46, k]))
-    assert np.all(f[0:2, 4] == MISSING)
-    assert np.sum(f != OBSERVED) == 3 + 16 + 2
+    assert np.all(f[0:2, 4] == FILLED)
+    np.testing.assert_allclose(res.keypoints[0:2, 4], res.keypoints[[2, 2], 4])
+    assert 0 < res.confidence[0, 4] <= 0.5 * res.confidence[2, 4] + 1e-12
+    assert np.all(f[-9:, 12] == MISSING) and np.all(np.isnan(res.keypoints[-9:, 12]))
+    assert np.sum(f != OBSERVED) == 3 + 16 + 2 + 9
     # linear interpolation of a smooth trajectory over 3 frames: within a few mm of the truth
     assert np.max(_errors_mm(res, truth)[10:13, k]) < 5.0
     assert np.all(res.confidence[30:46, k] == 0)

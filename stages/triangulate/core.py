@@ -13,7 +13,7 @@ Pipeline for every (frame, keypoint) at once:
    inliers against the refined point and refine again;
 4. a keypoint seen by fewer than ``min_views`` inlier views in a frame is a gap: runs of at most
    ``max_gap`` frames between observed frames are filled by linear interpolation (flag 1),
-   longer runs and runs at either end stay NaN (flag 2);
+   short runs at either end hold the nearest observation (flag 1); longer runs stay NaN (flag 2);
 5. optional temporal smoothing (Savitzky-Golay or one-euro) of each finite run;
 6. a report: per-camera reprojection error, per-keypoint confidence, bone-length consistency.
 """
@@ -353,17 +353,24 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def fill_gaps(keypoints: np.ndarray, observed: np.ndarray, max_gap: int) -> tuple[np.ndarray, np.ndarray]:
-    """Fill runs of at most ``max_gap`` unobserved frames that lie between observed frames by
-    linear interpolation (flag 1); other unobserved frames are NaN (flag 2). (T, K, 3), (T, K)."""
+    """Fill runs of at most ``max_gap`` unobserved frames: between observed frames by linear
+    interpolation, at either end of the take by holding the nearest observation (a demo that
+    starts or stops a few frames early would otherwise fail every later stage); both flag 1.
+    Longer runs are NaN (flag 2). (T, K, 3), (T, K)."""
     out = np.where(observed[..., None], keypoints, np.nan)
     flags = np.where(observed, OBSERVED, MISSING).astype(np.int8)
     T, K = observed.shape
     for k in range(K):
         for a, b in _runs(~observed[:, k]):
-            if a == 0 or b == T or b - a > max_gap:
+            if b - a > max_gap or (a == 0 and b == T):
                 continue
-            s = (np.arange(a, b) - (a - 1)) / (b - (a - 1))
-            out[a:b, k] = (1 - s)[:, None] * out[a - 1, k] + s[:, None] * out[b, k]
+            if a == 0:
+                out[a:b, k] = out[b, k]
+            elif b == T:
+                out[a:b, k] = out[a - 1, k]
+            else:
+                s = (np.arange(a, b) - (a - 1)) / (b - (a - 1))
+                out[a:b, k] = (1 - s)[:, None] * out[a - 1, k] + s[:, None] * out[b, k]
             flags[a:b, k] = FILLED
     return out, flags
 
@@ -486,7 +493,8 @@ def keypoint_confidence(inliers, usable, conf, reproj, flags, confidence_px: flo
     T, K = flags.shape
     for k in range(K):
         for a, b in _runs(flags[:, k] == FILLED):
-            score[a:b, k] = 0.5 * min(score[a - 1, k], score[b, k])
+            ends = [score[i, k] for i in (a - 1, b) if 0 <= i < T]  # a run at either end has one neighbour
+            score[a:b, k] = 0.5 * min(ends)
     return np.clip(score, 0.0, 1.0)
 
 
