@@ -211,7 +211,7 @@ def test_auto_reset_resamples_episode(env, wrapped, state0):
 
 
 def test_randomize_model_fields(env):
-    cfg = env.cfg.randomize
+    cfg = default_config("scissors", "leap").randomize  # the env fixture's has the CoM offsets off
     m = env.sys
     mv, in_axes = randomize.randomize(m, jax.random.split(jax.random.PRNGKey(1), 64), env.dr_spec, cfg)
     assert in_axes.body_mass == 0 and in_axes.geom_size == 0 and in_axes.body_pos is None
