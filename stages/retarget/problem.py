@@ -167,7 +167,7 @@ def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.
               float(r @ r), scale)
 
 
-OSQP_SETTINGS = dict(eps_abs=1e-7, eps_rel=1e-7, max_iter=20000, polishing=False, verbose=False, raise_error=False)
+OSQP_SETTINGS = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, polishing=False, verbose=False, raise_error=False)
 
 
 def solve_qp(qp: QP, settings: dict | None = None, solver: str = "osqp") -> np.ndarray | None:
