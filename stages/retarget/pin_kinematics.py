@@ -1,12 +1,11 @@
-"""Pinocchio kinematics of the scene's robot (wrist + hand), parsed from the same MJCF as MuJoCo:
+"""Pinocchio kinematics of the scene's robot (wrist + hand), parsed from the same MJCF as MuJoCo
+(by `stages.common.models.kinematics.PinScene`):
 keypoint-site positions, their frame Jacobians and body Jacobians (LOCAL_WORLD_ALIGNED) for the
 retargeting variables. Sites Pinocchio's MJCF parser drops (bodies without a joint) are added as
 operational frames at their MuJoCo placement in their body."""
 
 from __future__ import annotations
 
-import re
-import tempfile
 from pathlib import Path
 
 import mujoco
@@ -18,32 +17,15 @@ from stages.common.errors import InputError
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-def build_pinocchio_model(xml: str | Path):
-    """Pinocchio model from MJCF text or a path. Keyframes are removed first: they hold the full
-    scene qpos (object included) while Pinocchio's MJCF model holds the robot only."""
-    text = str(xml)
-    folder = None
-    if not text.lstrip().startswith("<"):
-        folder = Path(text).resolve().parent
-        text = Path(text).read_text()
-    text = re.sub(r"<keyframe>.*?</keyframe>|<keyframe\s*/>", "", text, flags=re.S)
-    for where in ([folder] if folder is not None else []) + [None]:
-        try:
-            with tempfile.NamedTemporaryFile("w", suffix=".xml", dir=where, delete=False) as f:
-                f.write(text)
-                tmp = Path(f.name)
-        except OSError:
-            continue
-        try:
-            return pin.buildModelFromMJCF(str(tmp))
-        finally:
-            tmp.unlink(missing_ok=True)
-    raise InputError(None, "scene", "could not write a temporary MJCF for Pinocchio")
-
-
 class PinocchioKinematics:
     def __init__(self, xml: str | Path, mj_model: mujoco.MjModel, var_names, site_ids, body_ids):
-        self.model = build_pinocchio_model(xml)
+        from stages.common.models.kinematics import PinScene
+
+        text = str(xml)
+        if text.lstrip().startswith("<"):
+            self.model = PinScene(text, mj_model).model
+        else:
+            self.model = PinScene.from_file(text).model
         md = self.model
         self.data = md.createData()
         self.q_idx, self.v_idx = [], []

@@ -60,7 +60,7 @@ def chain(finger, ind):
                 place = f' pos="{lengths[j - 1]:.6g} 0 0"'
             else:
                 place = ""
-            out.append(f'{pad}<body name="{finger}_{j + 1}_{ax}"{place}>')
+            out.append(f'{pad}<body name="{finger}_{j + 1}_{ax}_link"{place}>')
             if k < 2:
                 out.append(f"{pad}  {inertial}")
             out.append(f'{pad}  <joint name="{finger}_{j + 1}_{ax}" axis="{a}" range="{-RANGE} {RANGE}"/>')
@@ -95,7 +95,8 @@ def main():
                                            ("wrist_ry", "hinge", "0 1 0"), ("wrist_rz", "hinge", "0 0 1")]):
         pad = "  " * (2 + k)
         rng = "-2 2" if typ == "slide" else "-6.3 6.3"
-        wrist += [f'{pad}<body name="{name}">',
+        link = name.replace("wrist_", "wrist_link_")
+        wrist += [f'{pad}<body name="{link}">',
                   f'{pad}  <inertial pos="0 0 0" mass="0.01" diaginertia="1e-5 1e-5 1e-5"/>',
                   f'{pad}  <joint name="{name}" type="{typ}" axis="{axis}" range="{rng}"/>']
         close.insert(0, f"{pad}</body>")
