@@ -41,9 +41,11 @@ def env():
 
 @pytest.fixture(scope="module")
 def wrapped(env):
-    from stages.env.tracking import wrap_for_training
+    """brax's own training wrappers (Vmap, Episode, AutoReset with its cached first state): the
+    stricter path; `wrap_for_training` is the same env without the cache."""
+    from brax.envs.wrappers.training import wrap
 
-    w = wrap_for_training(env)
+    w = wrap(env, episode_length=env.episode_steps)
     return w, jax.jit(w.reset), jax.jit(w.step)
 
 
@@ -204,6 +206,20 @@ def test_auto_reset_resamples_episode(env, wrapped, state0):
     s2 = step(s1, jnp.zeros((BATCH, env.action_size)))
     assert int(s2.info["ref_index"][0]) == i_new[0] + env.cfg.sim.decimation
     assert float(s2.done[0]) == 0.0
+
+
+def test_wrap_for_training_refuses_what_would_break_resets(env):
+    from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
+
+    from stages.env.tracking import SelfResetWrapper, wrap_for_training
+
+    w = wrap_for_training(env)
+    assert isinstance(w, SelfResetWrapper) and isinstance(w.env, EpisodeWrapper)
+    assert isinstance(w.env.env, VmapWrapper) and w.env.episode_length == 270
+    with pytest.raises(ValueError, match="randomization_fn"):
+        wrap_for_training(env, randomization_fn=lambda sys: (sys, None))
+    with pytest.raises(ValueError, match="shorter"):
+        wrap_for_training(env, episode_length=100)
 
 
 # --------------------------------------------------------------------------------------------

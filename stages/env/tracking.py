@@ -13,9 +13,10 @@ episode (termination, demo end, or ``episode_steps``), ``step`` returns the term
 with a freshly sampled initial state, and it also writes that state into
 ``info['first_pipeline_state']`` / ``info['first_obs']`` when brax's ``AutoResetWrapper`` put them
 there, so brax's wrapper (which restores those cached states on done) restores the fresh sample.
-Use ``wrap_for_training(env)`` (Vmap + Episode(episode_steps) + AutoReset); do not pass brax a
-``randomization_fn`` (it would draw once per env slot for the whole run) and do not give the
-EpisodeWrapper an episode length shorter than ``cfg.sim.episode_steps``.
+Use ``wrap_for_training(env)`` (Vmap + Episode(episode_steps) + SelfReset, no cached state; it is
+a drop-in ``wrap_env_fn`` for brax PPO) or brax's own ``wrap(env, episode_length)``; do not pass
+brax a ``randomization_fn`` (it would draw once per env slot for the whole run) and do not give
+the EpisodeWrapper an episode length shorter than ``cfg.sim.episode_steps``.
 
 The curriculum counter ``info['counter']`` counts control steps per env and survives resets.
 """
@@ -28,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from brax.envs.base import Env, State
+from brax.envs.base import Env, State, Wrapper
 from mujoco import mjx
 
 from . import augmentation as aug
@@ -374,29 +375,54 @@ class TrackingEnv(Env):
         metrics.update({f"term/{k}": v.astype(jnp.float32) for k, v in term.items()})
         metrics = {k: jnp.where(jnp.isfinite(v), v, 0.0) for k, v in metrics.items()}
 
-        # self-reset: a fresh episode where done (counter carries over)
+        # self-reset: a fresh episode where done (counter carries over). Only the state mjx.step
+        # reads is swapped (qpos, qvel, ctrl, act, warm start, time): the derived fields of a reset
+        # env refresh at its next physics step, and the obs comes from the fresh sample's kinematics.
         d0, obs0, info0, _ = self._reset_episode(k_reset, counter)
+
         def sel(x, y):
             return jnp.where(done, x, y)
 
-        new_data = jax.tree_util.tree_map(sel, d0, data)
+        new_data = data.replace(**{k: sel(getattr(d0, k), getattr(data, k))
+                                   for k in ("qpos", "qvel", "ctrl", "act", "qacc_warmstart", "time")})
         new_obs = jax.tree_util.tree_map(sel, obs0, obs)
         keep = {k: info[k] for k in info if k not in info0}
         new_info = jax.tree_util.tree_map(sel, {k: info0[k] for k in info0}, {k: info[k] for k in info0})
         new_info.update(keep)
         new_info["counter"] = counter
-        if "first_pipeline_state" in info:
-            new_info["first_pipeline_state"] = d0
-            new_info["first_obs"] = obs0
+        if "first_pipeline_state" in info:  # brax AutoResetWrapper: it restores these where done
+            new_info["first_pipeline_state"] = new_data
+            new_info["first_obs"] = new_obs
         return state.replace(pipeline_state=new_data, obs=new_obs, reward=r, done=done.astype(jnp.float32),
                              metrics=metrics, info=new_info)
 
 
-def wrap_for_training(env: TrackingEnv):
-    """brax Vmap + Episode(episode_steps) + AutoReset wrappers; the env re-samples on every reset."""
-    from brax.envs.wrappers.training import wrap
+class SelfResetWrapper(Wrapper):
+    """brax's AutoResetWrapper minus the cached first state: the env resets itself, so only the
+    EpisodeWrapper's step count needs clearing on done (no second copy of the physics state)."""
 
-    return wrap(env, episode_length=env.episode_steps, action_repeat=1)
+    def step(self, state: State, action: jax.Array) -> State:
+        if "steps" in state.info:
+            steps = jnp.where(state.done, jnp.zeros_like(state.info["steps"]), state.info["steps"])
+            state.info.update(steps=steps)
+        state = state.replace(done=jnp.zeros_like(state.done))
+        return self.env.step(state, action)
+
+
+def wrap_for_training(env: TrackingEnv, episode_length: int | None = None, action_repeat: int = 1,
+                      randomization_fn=None):
+    """Vmap + Episode(episode_steps) + SelfReset wrappers; same signature as brax's ``wrap``, so it
+    can be brax PPO's ``wrap_env_fn``. The env re-samples every episode itself, so a brax
+    ``randomization_fn`` (drawn once per env slot) is refused."""
+    from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
+
+    if randomization_fn is not None:
+        raise ValueError("TrackingEnv randomises per episode itself (cfg.randomize); pass no randomization_fn")
+    episode_length = env.episode_steps if episode_length is None else int(episode_length)
+    if episode_length * action_repeat < env.episode_steps:
+        raise ValueError(f"episode_length {episode_length} is shorter than cfg.sim.episode_steps "
+                         f"{env.episode_steps}: the env could not re-sample the episodes the wrapper ends")
+    return SelfResetWrapper(EpisodeWrapper(VmapWrapper(env), episode_length, action_repeat))
 
 
 def make_env(task: str, hand: str, scene_xml: str | Path | None = None, reference: str | Path | None = None,
