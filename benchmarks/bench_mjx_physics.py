@@ -4,7 +4,7 @@
     regrind-scene --all --out-dir runs --no-visual --force
     # anywhere with mujoco + mujoco-mjx + jax (no regrind imports):
     python benchmarks/bench_mjx_physics.py --scenes runs/*/scene.xml
-    python benchmarks/bench_mjx_physics.py --quick            # CPU smoke run (batches 1 and 4, few steps)
+    python benchmarks/bench_mjx_physics.py --quick            # CPU smoke run (2 envs, 5 steps)
 
 Without --scenes the four scenes are built with ``stages.common.models.scene`` (needs the repo's
 dependencies). Each scene is read as XML; mesh visuals are stripped so that the file loads
@@ -130,12 +130,16 @@ def bench_scene(m, batches, steps, seed=0):
         batched = jax.jit(jax.vmap(rollout))
         keys = jax.random.split(jax.random.PRNGKey(seed), B)
         noise = jax.random.normal(jax.random.PRNGKey(seed + 1), (B, m.nu)) * 0.01
-        dB = jax.tree_util.tree_map(lambda x: jp.broadcast_to(x, (B,) + x.shape), d0)
+        dB = jax.tree_util.tree_map(lambda x, B=B: jp.broadcast_to(x, (B,) + x.shape), d0)
         cB = jp.clip(c0[None] + noise, lo_j, hi_j)
         t0 = time.perf_counter()
         dB, cB = batched(dB, cB, keys)
         jax.block_until_ready(dB.qpos)
         t_warm = time.perf_counter() - t0
+        # the outputs may differ from the inputs in weak types: one more call on them compiles the
+        # variant that the timed call (same input types) then reuses
+        dB, cB = batched(dB, cB, jax.random.split(jax.random.PRNGKey(seed + 3), B))
+        jax.block_until_ready(dB.qpos)
         keys = jax.random.split(jax.random.PRNGKey(seed + 2), B)
         t0 = time.perf_counter()
         dB, cB = batched(dB, cB, keys)
@@ -157,7 +161,8 @@ def main(argv=None):
     ap.add_argument("--scenes", nargs="*", help="scene MJCF files (e.g. runs/*/scene.xml); default: build all four")
     ap.add_argument("--batches", default="1,1024,4096", help="comma-separated parallel env counts")
     ap.add_argument("--steps", type=int, default=200, help="physics steps per timed call")
-    ap.add_argument("--quick", action="store_true", help="CPU smoke run: batches 1,4 and 10 steps")
+    ap.add_argument("--quick", action="store_true", help="CPU smoke run: 2 envs, 5 steps")
+    ap.add_argument("--fresh", action="store_true", help="replace the JSON instead of merging scenes into it")
     ap.add_argument("--out", type=Path, default=None, help="JSON output (default benchmarks/results/mjx_physics_<device>.json)")
     args = ap.parse_args(argv)
     if args.quick:
@@ -166,8 +171,8 @@ def main(argv=None):
     import mujoco
     from mujoco import mjx  # noqa: F401  (fail early if MJX is missing)
 
-    batches = [1, 4] if args.quick else [int(b) for b in args.batches.split(",")]
-    steps = 10 if args.quick else args.steps
+    batches = [2] if args.quick else [int(b) for b in args.batches.split(",")]
+    steps = 5 if args.quick else args.steps
     paths = []
     for p in args.scenes or []:
         paths += sorted(glob.glob(p)) or [p]
@@ -178,18 +183,27 @@ def main(argv=None):
     results = {"device_kind": kind, "platform": dev.platform, "num_devices": jax.device_count(),
                "jax": jax.__version__, "mujoco": mujoco.__version__, "host": platform.node(),
                "steps_per_call": steps, "quick": bool(args.quick), "scenes": {}}
+    out = args.out or RESULTS / f"mjx_physics_{re.sub(r'[^A-Za-z0-9]+', '_', kind).strip('_').lower()}{'_quick' if args.quick else ''}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not args.fresh:
+        # runs of some scenes at a time add up: keep other scenes measured on the same device kind
+        try:
+            old = json.loads(out.read_text())
+        except json.JSONDecodeError:
+            old = {}
+        if old.get("device_kind") == kind and old.get("steps_per_call") == steps:
+            results["scenes"] = dict(old.get("scenes", {}))
     for name, m in scenes:
         print(f"{name}: nq {m.nq}, nv {m.nv}, nu {m.nu}, ngeom {m.ngeom}, timestep {m.opt.timestep:.6f} s")
         rows = bench_scene(m, batches, steps)
-        results["scenes"][name] = dict(nq=m.nq, nv=m.nv, nu=m.nu, ngeom=m.ngeom, timestep=m.opt.timestep, results=rows)
+        results["scenes"][name] = dict(nq=m.nq, nv=m.nv, nu=m.nu, ngeom=m.ngeom, timestep=m.opt.timestep,
+                                       solver_iterations=int(m.opt.iterations), results=rows)
+        out.write_text(json.dumps(results, indent=2) + "\n")  # after every scene: partial runs keep results
     print("\n| scene | " + " | ".join(f"{b} envs" for b in batches) + " |")
     print("|---|" + "---|" * len(batches))
-    for name, r in results["scenes"].items():
+    for name, r in [(n, results["scenes"][n]) for n, _ in scenes]:
         print(f"| {name} | " + " | ".join(f"{x['env_steps_per_s']:,.0f}" for x in r["results"]) + " |")
     print("(env-steps/s; one env-step = 1/120 s of simulated time)")
-    out = args.out or RESULTS / f"mjx_physics_{re.sub(r'[^A-Za-z0-9]+', '_', kind).strip('_').lower()}{'_quick' if args.quick else ''}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {out}")
 
 

@@ -21,25 +21,22 @@ from stages.common.models.objects import (
 
 
 def _point_triangle_distance(p, tris):
-    """Distance from each point (N,3) to the nearest of triangles (T,3,3) (Ericson's closest point)."""
-    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
-    out = np.empty(len(p))
-    for i, x in enumerate(p):
-        # project onto the plane, clamp with barycentric fallbacks through edge distances
-        n = np.cross(b - a, c - a)
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        d_plane = np.einsum("ij,ij->i", x - a, n)
-        q = x - d_plane[:, None] * n
-        def inside(u, v, w):
-            return np.einsum("ij,ij->i", np.cross(v - u, q - u), n) >= 0
-        ins = inside(a, b, c) & inside(b, c, a) & inside(c, a, b)
-        def seg(u, v):
-            t = np.clip(np.einsum("ij,ij->i", x - u, v - u) / np.einsum("ij,ij->i", v - u, v - u), 0, 1)
-            return np.linalg.norm(x - (u + t[:, None] * (v - u)), axis=1)
-        d = np.minimum(np.minimum(seg(a, b), seg(b, c)), seg(c, a))
-        d = np.where(ins, np.abs(d_plane), d)
-        out[i] = d.min()
-    return out
+    """Distance from each point (N,3) to the nearest of triangles (T,3,3): the in-plane projection
+    when it falls inside the triangle, else the nearest edge point."""
+    a, b, c = (tris[None, :, k] for k in range(3))  # (1, T, 3)
+    x = p[:, None, :]  # (N, 1, 3)
+    n = np.cross(b - a, c - a)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    d_plane = np.sum((x - a) * n, -1)
+    q = x - d_plane[..., None] * n
+    inside = np.ones(d_plane.shape, dtype=bool)
+    for u, v in ((a, b), (b, c), (c, a)):
+        inside &= np.sum(np.cross(v - u, q - u) * n, -1) >= 0
+    d_edge = np.full(d_plane.shape, np.inf)
+    for u, v in ((a, b), (b, c), (c, a)):
+        t = np.clip(np.sum((x - u) * (v - u), -1) / np.sum((v - u) ** 2, -1), 0, 1)
+        d_edge = np.minimum(d_edge, np.linalg.norm(x - (u + t[..., None] * (v - u)), axis=-1))
+    return np.where(inside, np.abs(d_plane), d_edge).min(1)
 
 
 def test_rebuild_is_deterministic_and_matches_committed(tmp_path):

@@ -134,7 +134,7 @@ def test_coal_distances_match_mujoco(task, hand):
         mujoco.mj_kinematics(m, d)
         r = col.signed_distances(q)
         assert np.all(r.phi < DISTANCE_CUTOFF)
-        for (a, b), phi, pa, pb, nrm in zip(r.pairs, r.phi, r.pA, r.pB, r.normal):
+        for (a, b), phi, pa, pb, nrm in zip(r.pairs, r.phi, r.pA, r.pB, r.normal, strict=True):
             ft = np.zeros(6)
             dm = mujoco.mj_geomDistance(m, d, a, b, DISTANCE_CUTOFF, ft)
             boxes = int(mujoco.mjtGeom.mjGEOM_BOX) in (int(m.geom_type[a]), int(m.geom_type[b]))

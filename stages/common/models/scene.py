@@ -37,7 +37,13 @@ import numpy as np
 
 from stages.common.errors import InputError
 from stages.common.models.hand_config import HandConfig, load_hand_config
-from stages.common.models.objects import FREE_JOINT, HINGE_JOINT, N_KEYPOINTS, ObjectModel, add_object, keypoint_site, load_object
+from stages.common.models.objects import (
+    N_KEYPOINTS,
+    ObjectModel,
+    add_object,
+    keypoint_site,
+    load_object,
+)
 
 WRIST_JOINTS = ("wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz")
 TIMESTEP = 1.0 / 120.0
@@ -49,7 +55,7 @@ WRIST_SLIDE = dict(kp=2000.0, kv=80.0, force=20.0, armature=0.5, ctrl=((-0.6, 0.
 WRIST_HINGE = dict(kp=60.0, kv=2.0, force=2.0, armature=0.005, ctrl=(-np.pi, np.pi))
 WRIST_LINK_MASS = 0.01  # [kg] of each intermediate wrist link (MuJoCo needs mass on moving bodies)
 MJX_NUMERICS = {"max_contact_points": 32, "max_geom_pairs": 24}
-SOLVER = dict(iterations=4, ls_iterations=8)
+SOLVER = dict(iterations=8, ls_iterations=16)  # 4 diverged in 1 of 4096 float32 GPU envs (H100 run)
 DEFAULT_WRIST_CLEARANCE = 0.08  # [m] lowest hand geom above the table in default_qpos
 
 
@@ -400,7 +406,13 @@ def _wrist(spec: mujoco.MjSpec, R0: np.ndarray):
 def build_scene(task: str, hand: str | Path | HandConfig, visual: bool = True) -> Scene:
     """Compose the task-hand scene. ``visual=False`` leaves out mesh visuals (physics only)."""
     from stages.common.models.hand_config import TASKS
-    from stages.common.models.hands import OBJECT_CONAFFINITY, OBJECT_CONTYPE, WORLD_CONAFFINITY, WORLD_CONTYPE, hand_spec
+    from stages.common.models.hands import (
+        OBJECT_CONAFFINITY,
+        OBJECT_CONTYPE,
+        WORLD_CONAFFINITY,
+        WORLD_CONTYPE,
+        hand_spec,
+    )
 
     if task not in TASKS:
         raise InputError(None, "task", f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
