@@ -26,7 +26,7 @@ ALL_TARGETS := $(if $(call have,synth),$(RUN)/capture/capture.json) \
 SRC = $(shell find stages schemas assets -type f \( -name '*.py' -o -name '*.json' -o -name '*.yaml' -o -name '*.xml' \) 2>/dev/null)
 stage_src = $(wildcard stages/$(1)/*.py) $(wildcard stages/common/*.py stages/common/*/*.py)
 
-.PHONY: all setup test test-fast bench clean help
+.PHONY: all setup test test-fast bench bench-gpu clean help
 all: $(ALL_TARGETS)
 	@echo "built $(RUN): $(notdir $(ALL_TARGETS))"
 
@@ -35,6 +35,7 @@ help:
 	@echo "make all TASK=scissors HAND=leap    run every stage that exists for one task-hand pair"
 	@echo "make test                           the test suite"
 	@echo "make bench                          CPU benchmarks (tables + JSON in benchmarks/results/)"
+	@echo "make bench-gpu                      MJX physics and env throughput (on a GPU machine)"
 
 setup:
 	$(PYTHON) -m venv $(VENV)
@@ -65,8 +66,16 @@ test:
 test-fast:
 	$(BIN)/python -m pytest -q -m "not slow and not mjx"
 
+# CPU benchmarks (tables + JSON under benchmarks/results/); the MJX ones need a GPU: make bench-gpu
+CPU_BENCH := benchmarks/bench_triangulate.py benchmarks/bench_retarget.py
 bench:
-	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@for b in $(CPU_BENCH); do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# on a GPU machine: physics-only scenes, then MJX physics and env throughput
+bench-gpu:
+	$(BIN)/regrind-scene --all --out-dir runs --no-visual --force
+	$(BIN)/python benchmarks/bench_mjx_physics.py --scenes runs/*/scene.xml
+	$(BIN)/python benchmarks/bench_env.py --runs runs
 
 clean:
 	rm -rf runs/$(TASK)-$(HAND)
