@@ -71,11 +71,13 @@ CPU_BENCH := benchmarks/bench_triangulate.py benchmarks/bench_retarget.py
 bench:
 	@for b in $(CPU_BENCH); do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
-# on a GPU machine: physics-only scenes, then MJX physics and env throughput
+# on a GPU machine: MJX physics and env throughput
+# (physics-only scenes under runs/bench/, with each pair's reference.npz where make all built one)
 bench-gpu:
-	$(BIN)/regrind-scene --all --out-dir runs --no-visual --force
-	$(BIN)/python benchmarks/bench_mjx_physics.py --scenes runs/*/scene.xml
-	$(BIN)/python benchmarks/bench_env.py --runs runs
+	$(BIN)/regrind-scene --all --out-dir runs/bench --no-visual --force
+	for p in runs/bench/*/; do r=runs/$$(basename $$p)/reference.npz; [ -f $$r ] && cp $$r $$p || true; done
+	$(BIN)/python benchmarks/bench_mjx_physics.py --scenes runs/bench/*/scene.xml
+	$(BIN)/python benchmarks/bench_env.py --runs runs/bench
 
 clean:
 	rm -rf runs/$(TASK)-$(HAND)
