@@ -281,3 +281,25 @@ def test_mujoco_cpu_random_actions_stable(task, hand):
             worst = min(worst, d.contact.dist[: d.ncon].min())
     assert np.isfinite(d.qpos).all()
     assert worst > -5e-3, f"penetration {-worst * 1000:.1f} mm"
+
+
+def test_regrind_scene_cli(tmp_path):
+    from click.testing import CliRunner
+
+    from stages.scene.cli import main
+
+    out = tmp_path / "screwdriver-leap" / "scene.xml"
+    r = CliRunner().invoke(main, ["--task", "screwdriver", "--hand", "leap", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    m = mujoco.MjModel.from_xml_path(str(out))
+    assert m.nq == scene("screwdriver", "leap").nq and m.nkey == 1
+    r = CliRunner().invoke(main, ["--task", "screwdriver", "--hand", "leap", "--out", str(out)])
+    assert r.exit_code == 2 and "exists" in r.output and "--force" in r.output
+    r = CliRunner().invoke(main, ["--task", "screwdriver", "--out", str(out), "--force"])
+    assert r.exit_code == 2 and "--hand" in r.output
+    # physics-only files reference no mesh file: they load anywhere (the MJX benchmark's input)
+    r = CliRunner().invoke(main, ["--task", "scissors", "--hand", "wuji", "--out", str(tmp_path / "p.xml"), "--no-visual"])
+    assert r.exit_code == 0, r.output
+    text = (tmp_path / "p.xml").read_text()
+    assert "file=" not in text
+    assert mujoco.MjModel.from_xml_string(text).nq == scene("scissors", "wuji").nq
