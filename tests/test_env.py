@@ -351,3 +351,19 @@ def test_config_overrides(tmp_path):
     p.write_text("curriculum:\n  no_such_key: 1\n")
     with pytest.raises(KeyError, match="no_such_key"):
         load_config("screwdriver", "leap", p)
+
+
+def test_per_dof_alpha(env):
+    from stages.env.tracking import TrackingEnv
+
+    np.testing.assert_allclose(np.asarray(env._alpha), [0.04] * 3 + [0.25] * 3 + [0.3] * 16, rtol=1e-6)
+    arrays = {k: np.asarray(v) for k, v in env.ref.frames.items()}
+    arrays["t"] = np.asarray(env.ref.t)
+    meta = {"pickup_index": 0, "use_index": 0, "rate_hz": 120.0}
+    cfg = default_config("scissors", "leap")
+    cfg.action.alpha = [0.1] * 21
+    with pytest.raises(ValueError, match="22 actuators"):
+        TrackingEnv(env.mj_model, arrays, meta, cfg)
+    cfg.action.alpha = list(np.linspace(0.01, 0.22, 22))
+    e2 = TrackingEnv(env.mj_model, arrays, meta, cfg)
+    np.testing.assert_allclose(np.asarray(e2._alpha), np.linspace(0.01, 0.22, 22), rtol=1e-6)

@@ -57,8 +57,9 @@ def default_config(task: str, hand: str) -> ConfigDict:
         simplify_collisions=False,  # True: only robot-object, robot-table, object-table pairs collide
     ), type_safe=False)
     # residual action: q_target = q_ref(t) + alpha * a (per DoF); a in [-1, 1] nominally
+    # alpha: None (use the three group values) or a list with one value per actuator (6 wrist + J)
     c.action = ConfigDict(dict(alpha_wrist_pos=0.04, alpha_wrist_rot=0.25, alpha_finger=0.3 if leap else 0.25,
-                               clip=2.0))
+                               alpha=None, clip=2.0), type_safe=False)
     table = {k: {"shaping": v[0], "scale": v[1], "weight": v[2]} for k, v in reward.REWARD_TABLE.items()}
     if not leap:
         table["action_l2"]["weight"] = 0.5

@@ -96,8 +96,13 @@ class TrackingEnv(Env):
         self._robot_qvel_ref = jnp.asarray(np.gradient(qpos[:, act_qadr], t, axis=0) if len(t) > 1
                                            else np.zeros((len(t), m.nu)), jnp.float32)
         nh = L.num_hand
-        alpha = np.concatenate([np.full(3, cfg.action.alpha_wrist_pos), np.full(3, cfg.action.alpha_wrist_rot),
-                                np.full(m.nu - 6, cfg.action.alpha_finger)])
+        if cfg.action.get("alpha") is not None:
+            alpha = np.asarray(cfg.action.alpha, np.float64)
+            if alpha.shape != (m.nu,):
+                raise ValueError(f"cfg.action.alpha has {alpha.size} values; the scene has {m.nu} actuators")
+        else:
+            alpha = np.concatenate([np.full(3, cfg.action.alpha_wrist_pos), np.full(3, cfg.action.alpha_wrist_rot),
+                                    np.full(m.nu - 6, cfg.action.alpha_finger)])
         self._alpha = jnp.asarray(alpha, jnp.float32)
         self._ctrl_lo = jnp.asarray(np.where(m.actuator_ctrllimited, m.actuator_ctrlrange[:, 0], -np.inf), jnp.float32)
         self._ctrl_hi = jnp.asarray(np.where(m.actuator_ctrllimited, m.actuator_ctrlrange[:, 1], np.inf), jnp.float32)
