@@ -1,0 +1,113 @@
+"""regrind-render: look at a retargeted reference in its scene (offscreen MuJoCo, no display needed).
+
+    regrind-render runs/scissors-leap/reference.npz --out runs/scissors-leap/reference.mp4 --force
+    regrind-render reference.npz --out ref.gif --width 320 --height 240 --stride 8 --no-markers
+    regrind-render reference.npz --out ref.mp4 --track --azimuth 90 --elevation -20 --distance 0.6
+
+Writes the video (.mp4 H.264, or .gif) and a PNG contact sheet of a few frames beside it
+(--sheet). Markers: object keypoints yellow, robot keypoints red, human keypoints cyan.
+Headless OpenGL: MUJOCO_GL if set, else EGL, else OSMesa (see stages/render/gl.py).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from stages.common.cli import force_option, run_cli
+from stages.common.errors import InputError
+
+
+def _floats3(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        v = tuple(float(x) for x in value.split(","))
+    except ValueError:
+        v = ()
+    if len(v) != 3:
+        raise click.BadParameter("expected x,y,z in metres, e.g. 0,0,0.05")
+    return v
+
+
+@click.command(help=__doc__)
+@click.argument("reference", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Video to write (.mp4 or .gif).")
+@click.option("--sheet", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="PNG contact sheet (default: the video path with .png).")
+@click.option("--no-sheet", is_flag=True, help="Write no contact sheet.")
+@click.option("--sheet-frames", type=int, default=6, show_default=True, help="Frames on the contact sheet.")
+@click.option("--scene", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Scene MJCF (e.g. runs/<task>-<hand>/scene.xml; default: built from the reference's task and hand).")
+@click.option("--width", type=int, default=640, show_default=True)
+@click.option("--height", type=int, default=480, show_default=True)
+@click.option("--fps", type=float, default=30.0, show_default=True, help="Video frame rate.")
+@click.option("--stride", type=int, default=None, help="Render every N-th reference frame (default: rate_hz / fps, real time).")
+@click.option("--start", type=float, default=None, help="First time to render [s].")
+@click.option("--end", type=float, default=None, help="Last time to render [s].")
+@click.option("--azimuth", type=float, default=125.0, show_default=True, help="Camera azimuth [deg].")
+@click.option("--elevation", type=float, default=-30.0, show_default=True, help="Camera elevation [deg] (negative looks down).")
+@click.option("--distance", type=float, default=None, help="Camera distance [m] (default: fits the hand and object).")
+@click.option("--lookat", callback=_floats3, default=None, help="Camera target x,y,z [m] (default: the object's mean position).")
+@click.option("--track", is_flag=True, help="Follow the object (lookat = its position each frame).")
+@click.option("--markers", default="object,robot,human", show_default=True,
+              help="Keypoint markers to draw: comma list of object, robot, human.")
+@click.option("--no-markers", is_flag=True, help="Draw no keypoint markers.")
+@click.option("--marker-radius", type=float, default=0.004, show_default=True, help="Marker sphere radius [m].")
+@force_option
+@run_cli
+def main(reference, out, sheet, no_sheet, sheet_frames, scene, width, height, fps, stride, start, end, azimuth,
+         elevation, distance, lookat, track, markers, no_markers, marker_radius, force):
+    from stages.render.gl import choose_backend
+
+    backend = choose_backend()  # before mujoco is imported: MUJOCO_GL / PYOPENGL_PLATFORM agree
+    import numpy as np
+
+    from stages.common.artifacts import check_output
+    from stages.render.render import (
+        CameraSpec,
+        contact_sheet,
+        frame_indices,
+        load_reference,
+        render_reference,
+        sheet_indices,
+        write_png,
+        write_video,
+    )
+
+    if out.suffix.lower() not in (".mp4", ".gif"):
+        raise InputError(out, None, "video must end in .mp4 or .gif")
+    sheet = None if no_sheet else (sheet or out.with_suffix(".png"))
+    check_output(out, force)
+    if sheet is not None:
+        check_output(sheet, force)
+    if fps <= 0:
+        raise InputError(None, "--fps", f"must be > 0, got {fps}")
+    arrays, meta, _ = load_reference(reference)
+    t = np.asarray(arrays["t"], float) if "t" in arrays else np.arange(len(arrays["qpos"])) / meta.get("rate_hz", fps)
+    idx = frame_indices(len(t), meta.get("rate_hz"), fps, stride)
+    keep = np.ones(len(idx), bool)
+    if start is not None:
+        keep &= t[idx] >= start
+    if end is not None:
+        keep &= t[idx] <= end
+    idx = idx[keep]
+    if len(idx) == 0:
+        raise InputError(reference, "t", f"no frames between --start {start} and --end {end} (t spans "
+                         f"{t[0]:.3f}..{t[-1]:.3f} s)")
+    names = () if no_markers else tuple(s.strip() for s in markers.split(",") if s.strip())
+    cam = CameraSpec(lookat=lookat, distance=distance, azimuth=azimuth, elevation=elevation, track=track)
+    ref = {**arrays, "meta": meta}
+    frames = render_reference(ref, str(scene) if scene else None, width=width, height=height, frames=idx,
+                              camera=cam, markers=names, marker_radius=marker_radius)
+    write_video(out, frames, fps=fps, force=force)
+    click.echo(f"wrote {out} ({len(frames)} frames {width}x{height} at {fps:g} fps, GL {backend})")
+    if sheet is not None:
+        k = sheet_indices(len(frames), sheet_frames)
+        write_png(sheet, contact_sheet(frames[k], labels=[f"t = {t[idx[i]]:.2f} s" for i in k]), force=force)
+        click.echo(f"wrote {sheet}")
+
+
+if __name__ == "__main__":
+    main()

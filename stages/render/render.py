@@ -1,0 +1,373 @@
+"""Render a retargeted reference (``reference.npz``) in its task-hand scene, offscreen.
+
+    frames = render_reference("runs/scissors-leap/reference.npz", width=640, height=480, fps=30)
+    write_video("reference.mp4", frames, fps=30)
+    write_contact_sheet("reference.png", frames[::20])
+
+The scene is ``stages.common.models.scene.build_scene(meta.task, meta.hand)`` unless given (a
+``Scene``, an ``MjModel`` or an MJCF path such as ``runs/<task>-<hand>/scene.xml``). Each
+rendered frame sets the full scene qpos of one reference frame and runs forward kinematics (no
+physics). Markers (small spheres drawn into the MuJoCo scene after ``mjv_updateScene``):
+object keypoints yellow, robot keypoints red, human keypoints (scaled) cyan.
+
+Camera: MuJoCo's free camera (``mjvCamera``) looking at ``lookat`` (default: the object's mean
+position over the rendered frames; with ``track`` the object's position per frame) from
+``distance`` (default: fits every moving body of the rendered frames), ``azimuth`` and
+``elevation`` [deg]. ``camera_pose`` gives the resulting pinhole camera (for projecting points).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from stages.common.errors import InputError
+from stages.render.gl import RenderError, gl_context
+
+MARKERS = {  # reference array -> rgba
+    "object_keypoints": (1.0, 0.85, 0.0, 1.0),
+    "robot_keypoints": (0.95, 0.1, 0.1, 1.0),
+    "human_keypoints": (0.0, 0.8, 0.9, 1.0),
+}
+MARKER_ALIASES = {"object": "object_keypoints", "robot": "robot_keypoints", "human": "human_keypoints"}
+MARKER_RADIUS = 0.004  # [m]
+BACKGROUND = (236, 238, 242)  # RGB where nothing is drawn (depth at the far plane)
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Free camera; None fields are chosen from the frames (see the module doc)."""
+
+    lookat: tuple[float, float, float] | None = None
+    distance: float | None = None
+    azimuth: float = 125.0  # [deg], MuJoCo convention: view direction (cos az, sin az) in x-y
+    elevation: float = -30.0  # [deg], negative looks down
+    track: bool = False  # follow the object's position (lookat per frame)
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """Camera pose in world (rotation columns: right, up, backward = OpenGL) and vertical fov."""
+
+    pos: np.ndarray
+    right: np.ndarray
+    up: np.ndarray
+    forward: np.ndarray
+    fovy: float  # [deg]
+
+    def project(self, points: np.ndarray, width: int, height: int) -> np.ndarray:
+        """(..., 3) world points -> (..., 2) pixel (u right, v down; pixel centres at +0.5)."""
+        d = np.asarray(points, float) - self.pos
+        z = d @ self.forward
+        f = 0.5 * height / np.tan(np.deg2rad(self.fovy) / 2)
+        u = 0.5 * width + f * (d @ self.right) / z
+        v = 0.5 * height - f * (d @ self.up) / z
+        return np.stack([u, v], -1)
+
+
+def free_camera_pose(lookat, distance: float, azimuth: float, elevation: float, fovy: float) -> PinholeCamera:
+    """The pose MuJoCo's free camera has for these parameters (``mjv_updateScene``'s convention)."""
+    az, el = np.deg2rad(azimuth), np.deg2rad(elevation)
+    fwd = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    return PinholeCamera(np.asarray(lookat, float) - distance * fwd, right, up, fwd, float(fovy))
+
+
+# --------------------------------------------------------------------------------------------
+# inputs
+
+
+def load_reference(reference: str | Path | Mapping[str, Any]) -> tuple[dict[str, np.ndarray], dict, str]:
+    """(arrays, meta, source name) from a reference.npz path, an Artifact or a dict of arrays
+    (optionally with a ``meta`` dict entry)."""
+    if isinstance(reference, (str, Path)):
+        from stages.common.artifacts import read_npz
+
+        art = read_npz(reference, "reference")
+        return dict(art.data), dict(art.meta), str(reference)
+    if hasattr(reference, "data") and hasattr(reference, "meta"):  # an Artifact
+        return dict(reference.data), dict(reference.meta), str(getattr(reference, "path", "reference"))
+    arrays = {k: v for k, v in dict(reference).items() if k != "meta"}
+    return arrays, dict(reference.get("meta", {}) or {}), "reference"
+
+
+def load_model(scene: Any, meta: Mapping[str, Any], source: str):
+    """(MjModel, qpos slice of the object position or None) for a Scene, MjModel, MJCF path, or
+    None (build the reference's task-hand scene)."""
+    import mujoco
+
+    if scene is None:
+        from stages.common.models.scene import build_scene
+
+        for k in ("task", "hand"):
+            if k not in meta:
+                raise InputError(source, f"meta.{k}", "is missing; pass a scene (--scene)")
+        scene = build_scene(meta["task"], meta["hand"])
+    if isinstance(scene, mujoco.MjModel):
+        return scene, _object_slice(scene)
+    if isinstance(scene, (str, Path)):
+        p = Path(scene)
+        if not p.is_file():
+            raise InputError(p, None, "scene MJCF not found")
+        try:
+            m = mujoco.MjModel.from_xml_path(str(p))
+        except Exception as e:
+            raise InputError(p, None, f"does not load in MuJoCo: {str(e).splitlines()[0]}") from None
+        return m, _object_slice(m)
+    m = scene.mj_model()  # a Scene: a fresh model (we change its offscreen buffer size)
+    return m, slice(scene.qpos_object.start, scene.qpos_object.start + 3)
+
+
+def _object_slice(m) -> slice | None:
+    import mujoco
+
+    try:
+        a = int(m.jnt_qposadr[m.joint("object_free").id])
+    except KeyError:
+        free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+        if not free:
+            return None
+        a = int(m.jnt_qposadr[free[-1]])
+    return slice(a, a + 3)
+
+
+def frame_indices(n: int, rate_hz: float | None, fps: float, stride: int | None) -> np.ndarray:
+    """Reference frames to render: every ``stride``-th (default: rate_hz / fps, i.e. real time)."""
+    if stride is None:
+        stride = max(1, int(round((rate_hz or fps) / fps)))
+    if stride < 1:
+        raise InputError(None, "stride", f"must be >= 1, got {stride}")
+    return np.arange(0, n, stride)
+
+
+# --------------------------------------------------------------------------------------------
+# rendering
+
+
+def render_reference(
+    reference: str | Path | Mapping[str, Any],
+    scene: Any = None,
+    *,
+    width: int = 640,
+    height: int = 480,
+    fps: float = 30.0,
+    stride: int | None = None,
+    camera: CameraSpec = CameraSpec(),
+    markers: Sequence[str] = ("object", "robot", "human"),
+    marker_radius: float = MARKER_RADIUS,
+    frames: Sequence[int] | None = None,
+    extra_points: Sequence[tuple[np.ndarray, Sequence[float]]] = (),
+    return_camera: bool = False,
+):
+    """Render reference frames; returns (N, height, width, 3) uint8 RGB (and, with
+    ``return_camera``, the list of N ``PinholeCamera`` poses used).
+
+    ``frames`` (indices) overrides ``fps``/``stride``. ``markers``: any of object, robot, human
+    (reference arrays ``<name>_keypoints``; absent arrays are skipped). ``extra_points``: (points
+    (N, P, 3) or (P, 3), rgba) drawn as further markers."""
+    import mujoco
+
+    arrays, meta, source = load_reference(reference)
+    if "qpos" not in arrays:
+        raise InputError(source, "qpos", "is missing: need the full scene qpos (T, NQ)")
+    qpos = np.asarray(arrays["qpos"], float)
+    if qpos.ndim != 2 or len(qpos) == 0:
+        raise InputError(source, "qpos", f"expected shape (T, NQ) with T >= 1, got {qpos.shape}")
+    m, obj_slice = load_model(scene, meta, source)
+    if qpos.shape[1] != m.nq:
+        raise InputError(source, "qpos", f"has {qpos.shape[1]} columns but the scene has nq = {m.nq} "
+                         f"(task {meta.get('task')}, hand {meta.get('hand')}): wrong scene?")
+    if width < 8 or height < 8:
+        raise InputError(None, "width/height", f"must be >= 8 pixels, got {width}x{height}")
+    idx = np.asarray(frames, dtype=np.int64) if frames is not None else frame_indices(
+        len(qpos), meta.get("rate_hz"), fps, stride)
+    if len(idx) == 0 or idx.min() < 0 or idx.max() >= len(qpos):
+        raise InputError(source, "frames", f"indices must lie in [0, {len(qpos)}), got {len(idx)} indices")
+    kinds = [MARKER_ALIASES.get(k, k) for k in markers]
+    for k in kinds:
+        if k not in MARKERS:
+            raise InputError(None, "markers", f"unknown marker set {k!r}; expected object, robot, human")
+    points = [(np.asarray(arrays[k], float), MARKERS[k]) for k in kinds if k in arrays]
+    points += [(np.asarray(p, float), rgba) for p, rgba in extra_points]
+
+    m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), width)
+    m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)
+    d = mujoco.MjData(m)
+
+    # camera: fixed lookat/distance from the rendered frames unless given
+    obj = qpos[idx][:, obj_slice] if obj_slice is not None else None
+    lookat = np.asarray(camera.lookat, float) if camera.lookat is not None else (
+        obj.mean(0) if obj is not None else np.zeros(3))
+    distance = camera.distance
+    if distance is None:
+        distance = _fit_distance(m, d, qpos[idx], lookat if not camera.track else None, obj,
+                                 float(m.vis.global_.fovy), width / height)
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.distance, cam.azimuth, cam.elevation = float(distance), float(camera.azimuth), float(camera.elevation)
+    opt = mujoco.MjvOption()
+    opt.sitegroup[:] = 0  # keypoint sites are drawn as markers instead
+    n_markers = sum(p.shape[-2] for p, _ in points)
+    scn = mujoco.MjvScene(m, maxgeom=int(m.ngeom) + n_markers + 100)
+
+    gl_context(width, height)
+    try:
+        con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
+    except Exception as e:
+        raise RenderError(f"MuJoCo could not create its render context ({str(e).splitlines()[0]})") from None
+    mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
+    viewport = mujoco.MjrRect(0, 0, width, height)
+    out = np.empty((len(idx), height, width, 3), np.uint8)
+    buf = np.empty((height, width, 3), np.uint8)
+    depth = np.empty((height, width), np.float32)
+    cams = []
+    try:
+        for n, i in enumerate(idx):
+            d.qpos[:] = qpos[i]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_camlight(m, d)
+            cam.lookat[:] = obj[n] if (camera.track and obj is not None) else lookat
+            mujoco.mjv_updateScene(m, d, opt, None, cam, mujoco.mjtCatBit.mjCAT_ALL, scn)
+            for p, rgba in points:
+                _add_spheres(scn, p[i] if p.ndim == 3 else p, marker_radius, rgba)
+            mujoco.mjr_render(viewport, scn, con)
+            mujoco.mjr_readPixels(buf, depth, viewport, con)
+            buf[depth >= 1.0] = BACKGROUND
+            out[n] = buf[::-1]
+            cams.append(free_camera_pose(np.array(cam.lookat), cam.distance, cam.azimuth, cam.elevation,
+                                         float(m.vis.global_.fovy)))
+    finally:
+        con.free()
+    return (out, cams) if return_camera else out
+
+
+def _add_spheres(scn, pts: np.ndarray, radius: float, rgba) -> None:
+    import mujoco
+
+    size = np.array([radius, radius, radius])
+    eye = np.eye(3).ravel()
+    col = np.asarray(rgba, np.float32)
+    for p in np.asarray(pts, float).reshape(-1, 3):
+        if not np.all(np.isfinite(p)) or scn.ngeom >= scn.maxgeom:
+            continue
+        mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, size, p, eye, col)
+        scn.ngeom += 1
+
+
+def _fit_distance(m, d, qpos: np.ndarray, lookat, obj, fovy: float, aspect: float) -> float:
+    """A distance at which every moving body origin (plus its bounding radius) of the frames stays
+    in view: the largest offset from lookat (or from the tracked object) over the frames."""
+    import mujoco
+
+    moving = np.array([b for b in range(1, m.nbody) if m.body_weldid[b] != 0])
+    if len(moving) == 0:
+        return 0.5
+    # bounding radius per body: its geoms' rbound around the body origin
+    rb = np.zeros(m.nbody)
+    for g in range(m.ngeom):
+        b = m.geom_bodyid[g]
+        rb[b] = max(rb[b], float(np.linalg.norm(m.geom_pos[g]) + m.geom_rbound[g]))
+    step = max(1, len(qpos) // 60)
+    r = 0.05
+    for n in range(0, len(qpos), step):
+        d.qpos[:] = qpos[n]
+        mujoco.mj_kinematics(m, d)
+        c = lookat if lookat is not None else (obj[n] if obj is not None else np.zeros(3))
+        r = max(r, float(np.max(np.linalg.norm(d.xpos[moving] - c, axis=1) + 0.5 * rb[moving])))
+    half = np.deg2rad(fovy) / 2
+    half = min(half, np.arctan(np.tan(half) * aspect))
+    return float(1.1 * r / np.sin(half))
+
+
+# --------------------------------------------------------------------------------------------
+# writers
+
+
+def write_video(path: str | Path, frames: np.ndarray, fps: float = 30.0, force: bool = False) -> Path:
+    """Write frames (N, H, W, 3) uint8 as MP4 (H.264 via imageio-ffmpeg's bundled ffmpeg) or GIF
+    (pillow), chosen by the suffix; atomic, refusing to overwrite without ``force``."""
+    from stages.common.artifacts import atomic_path
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".mp4", ".gif"):
+        raise InputError(path, None, "video must end in .mp4 or .gif")
+    frames = np.asarray(frames, np.uint8)
+    with atomic_path(path, force=force) as tmp:
+        if suffix == ".gif":
+            from PIL import Image
+
+            imgs = [Image.fromarray(f) for f in frames]
+            imgs[0].save(tmp, format="GIF", save_all=True, append_images=imgs[1:],
+                         duration=max(10, int(round(1000 / fps))), loop=0)
+        else:
+            try:
+                import imageio_ffmpeg
+            except ImportError:
+                raise RenderError("MP4 writing needs imageio-ffmpeg (pip install imageio-ffmpeg) or write a .gif") from None
+            # H.264 4:2:0 needs even sizes: pad the last row/column by repetition
+            h, w = frames.shape[1:3]
+            frames = np.pad(frames, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+            # the temporary name has no .mp4 suffix: name the container; bitexact: no encoder
+            # version or time stamps in the file
+            wr = imageio_ffmpeg.write_frames(str(tmp), (w + w % 2, h + h % 2), fps=fps, codec="libx264", quality=8,
+                                             macro_block_size=1, ffmpeg_log_level="error",
+                                             output_params=["-f", "mp4", "-fflags", "+bitexact", "-map_metadata", "-1"])
+            try:
+                wr.send(None)
+                for f in frames:
+                    wr.send(np.ascontiguousarray(f))
+            except (OSError, RuntimeError) as e:
+                raise RenderError(f"MP4 writing failed ({str(e).splitlines()[0]})") from None
+            finally:
+                wr.close()
+    return path
+
+
+def contact_sheet(frames: np.ndarray, labels: Sequence[str] | None = None, cols: int = 3, pad: int = 4) -> np.ndarray:
+    """Tile frames (N, H, W, 3) in a grid (cols wide) with an optional label on each tile."""
+    frames = np.asarray(frames, np.uint8)
+    n, h, w = frames.shape[:3]
+    cols = max(1, min(cols, n))
+    rows = -(-n // cols)
+    sheet = np.full((rows * (h + pad) + pad, cols * (w + pad) + pad, 3), 255, np.uint8)
+    for k, f in enumerate(frames):
+        r, c = divmod(k, cols)
+        sheet[pad + r * (h + pad): pad + r * (h + pad) + h, pad + c * (w + pad): pad + c * (w + pad) + w] = f
+    if labels:
+        from PIL import Image, ImageDraw
+
+        img = Image.fromarray(sheet)
+        draw = ImageDraw.Draw(img)
+        for k, text in enumerate(labels[:n]):
+            r, c = divmod(k, cols)
+            x, y = pad + c * (w + pad) + 3, pad + r * (h + pad) + 2
+            draw.text((x, y), str(text), fill=(0, 0, 0))
+        sheet = np.asarray(img)
+    return sheet
+
+
+def write_png(path: str | Path, image: np.ndarray, force: bool = False) -> Path:
+    from PIL import Image
+
+    from stages.common.artifacts import atomic_path
+
+    path = Path(path)
+    with atomic_path(path, force=force) as tmp:
+        Image.fromarray(np.asarray(image, np.uint8)).save(tmp, format="PNG")
+    return path
+
+
+def sheet_indices(n: int, count: int = 6) -> np.ndarray:
+    """``count`` evenly spaced indices into n frames (first and last included)."""
+    return np.unique(np.linspace(0, n - 1, min(count, n)).round().astype(int))
+
+
+__all__ = ["CameraSpec", "PinholeCamera", "free_camera_pose", "render_reference", "write_video", "contact_sheet",
+           "write_png", "sheet_indices", "frame_indices", "load_reference"]
