@@ -314,7 +314,7 @@ class TrackingEnv(Env):
         f = self.ref_frame(i_next, off)
         params = info["dr"]
         model = self._model(params, info["gravity"])
-        a = jnp.clip(action, -cfg.action.clip, cfg.action.clip)
+        a = jnp.clip(action, -cfg.action.clip, cfg.action.clip)  # control; the reward sees the raw action
         target = f["qpos"][self._act_qadr] + self._alpha * a + params["finger_offset"]
         target = jnp.clip(target, self._ctrl_lo, self._ctrl_hi)
 
@@ -350,7 +350,7 @@ class TrackingEnv(Env):
         pos, quat, th, lin, ang, kp = self.object_state(data)
         wpos, wquat = data.xpos[L.palm_body], data.xquat[L.palm_body]
         errs = rew.errors(kp, f["object_keypoints"], lin, f["object_lin_vel"], ang, f["object_ang_vel"], wpos,
-                          f["wrist_pos"], jmath.quat_angle(wquat, f["wrist_quat"]), a, info["last_action"])
+                          f["wrist_pos"], jmath.quat_angle(wquat, f["wrist_quat"]), action, info["last_action"])
         term = {
             "workspace": jnp.any(pos < jnp.asarray(tc.workspace_min)) | jnp.any(pos > jnp.asarray(tc.workspace_max)),
             "hand_far": jnp.linalg.norm(wpos - pos) > tc.hand_object_distance,
