@@ -102,10 +102,12 @@ def test_wrist_joints_reproduce_augmented_palm_pose(leap_scene):
     rng = np.random.default_rng(0)
     q0 = leap_scene.default_qpos()
     oa = L.object_qadr
-    for k in range(5):
+    # wrist angles as retargeted references have them: beyond [-pi, pi], ry past pi/2
+    wrists = [rng.uniform(-0.8, 0.8, 3) for _ in range(3)] + [np.array([0.1, -7.6, 0.3]), np.array([2.9, 2.0, -3.5])]
+    for k, wr in enumerate(wrists):
         qpos = q0.copy()
         qpos[:3] += rng.uniform(-0.1, 0.1, 3)
-        qpos[3:6] = rng.uniform(-0.8, 0.8, 3)
+        qpos[3:6] = wr
         qpos[oa:oa + 3] += [0.05, -0.03, 0.1]
         d.qpos[:] = qpos
         mujoco.mj_kinematics(m, d)
@@ -126,6 +128,8 @@ def test_wrist_joints_reproduce_augmented_palm_pose(leap_scene):
         # finger joints unchanged, object moved by dp
         np.testing.assert_allclose(np.asarray(out["qpos"])[6:oa], qpos[6:oa], atol=1e-6)
         np.testing.assert_allclose(np.asarray(out["qpos"])[oa:oa + 3], qpos[oa:oa + 3] + np.asarray(off.dp), atol=1e-6)
+        # continuity: the joints stay next to the reference's (no 2 pi jumps, no Euler branch flip)
+        assert np.abs(np.asarray(out["qpos"])[3:6] - qpos[3:6]).max() < 1.2
 
 
 def _write_reference(path, scene, T=90):

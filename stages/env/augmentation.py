@@ -86,10 +86,15 @@ def transform_velocity(v, omega, w, w_rate, off: Offsets):
 
 
 def wrist_qpos_from_pose(p, q, chain: WristChain, r_near):
-    """Wrist joints (t, r) that put the palm at (p, q); Euler angles unwrapped next to ``r_near``."""
+    """Wrist joints (t, r) that put the palm at (p, q): of the two x-y-z Euler solutions, each
+    angle unwrapped next to ``r_near``, the one nearest ``r_near`` (references may leave
+    [-pi, pi] and ry may pass pi/2)."""
     Rxyz = chain.R0.T @ jmath.quat_to_mat(q) @ chain.R_off.T
-    r = jmath.xyz_from_mat(Rxyz)
-    r = r_near + jmath.wrap_angle(r - r_near)
+    a = jmath.xyz_from_mat(Rxyz)
+    b = jnp.stack([a[0] + jnp.pi, jnp.pi - a[1], a[2] + jnp.pi])  # the other Euler branch, same rotation
+    a = r_near + jmath.wrap_angle(a - r_near)
+    b = r_near + jmath.wrap_angle(b - r_near)
+    r = jnp.where(jnp.sum((a - r_near) ** 2) <= jnp.sum((b - r_near) ** 2), a, b)
     t = chain.R0.T @ (p - chain.m0) - jmath.mat_xyz(r[0], r[1], r[2]) @ chain.p_off
     return jnp.concatenate([t, r])
 
