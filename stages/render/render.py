@@ -34,6 +34,7 @@ MARKERS = {  # reference array -> rgba
 }
 MARKER_ALIASES = {"object": "object_keypoints", "robot": "robot_keypoints", "human": "human_keypoints"}
 MARKER_RADIUS = 0.004  # [m]
+MARKER_EMISSION = 0.3
 BACKGROUND = (236, 238, 242)  # RGB where nothing is drawn (depth at the far plane)
 
 
@@ -256,7 +257,9 @@ def _add_spheres(scn, pts: np.ndarray, radius: float, rgba) -> None:
     for p in np.asarray(pts, float).reshape(-1, 3):
         if not np.all(np.isfinite(p)) or scn.ngeom >= scn.maxgeom:
             continue
-        mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, size, p, eye, col)
+        g = scn.geoms[scn.ngeom]
+        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_SPHERE, size, p, eye, col)
+        g.emission = MARKER_EMISSION  # markers stay visible in shadow
         scn.ngeom += 1
 
 
