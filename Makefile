@@ -35,6 +35,7 @@ help:
 	@echo "make all TASK=scissors HAND=leap    run every stage that exists for one task-hand pair"
 	@echo "make test                           the test suite"
 	@echo "make bench                          CPU benchmarks (tables + JSON in benchmarks/results/)"
+	@echo "make render TASK=scissors HAND=leap runs/<task>-<hand>/reference.mp4 + .png (RENDER_OPTS=\"--track\")"
 	@echo "make bench-gpu                      MJX physics and env throughput (on a GPU machine)"
 
 setup:
@@ -59,6 +60,14 @@ $(RUN)/reference.npz: $(RUN)/demo3d.mcap $(RUN)/scene.xml $(call stage_src,retar
 
 $(RUN)/augment.npz: $(RUN)/reference.npz $(call stage_src,augment)
 	$(BIN)/regrind-augment $< --out $@ --seed $(SEED) --force $(AUGMENT_OPTS)
+
+# a video + contact sheet of the retargeted reference (not part of `all`)
+RENDER_OPTS ?=
+.PHONY: render
+render: $(RUN)/reference.mp4
+
+$(RUN)/reference.mp4: $(RUN)/reference.npz $(call stage_src,render)
+	$(BIN)/regrind-render $< --out $@ --force $(RENDER_OPTS)
 
 test:
 	$(BIN)/python -m pytest -n 2 --dist loadfile -q
