@@ -21,8 +21,8 @@ from stages.common.errors import RegrindError
 BACKENDS = ("egl", "osmesa")
 # system libraries per backend and the Debian/Ubuntu packages providing them
 LIBRARIES = {"egl": ("libEGL.so.1", "libEGL.so"), "osmesa": ("libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so")}
-PACKAGES = {"egl": "libegl1 libegl-mesa0 libgl1-mesa-dri", "osmesa": "libosmesa6", "glfw": "libglfw3 and a display"}
-INSTALL_HINT = ("no headless OpenGL found: install EGL (apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri) "
+PACKAGES = {"egl": "libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0", "osmesa": "libosmesa6", "glfw": "libglfw3 and a display"}
+INSTALL_HINT = ("no headless OpenGL found: install EGL (apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0) "
                 "or OSMesa (apt-get install -y libosmesa6), or set MUJOCO_GL=egl|osmesa")
 
 
