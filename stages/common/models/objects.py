@@ -312,7 +312,7 @@ def _capsule_frame(c: Capsule) -> tuple[np.ndarray, np.ndarray, float]:
 
 
 def add_object(spec, obj: ObjectModel, visual: bool = True, keypoint_sites: bool = True,
-               friction: tuple[float, float, float] = (0.8, 0.02, 0.001)):
+               friction: tuple[float, float, float] = (0.8, 0.005, 0.0001)):
     """Add ``obj`` to ``spec``'s worldbody: root body with free joint ``object_free``, child
     parts (hinge ``object_hinge``), capsule collision geoms ``<part>_<capsule>``, visual mesh
     geoms (group 2, no contact) and keypoint sites ``object_kp_00..49``. Returns the root body."""

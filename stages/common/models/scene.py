@@ -50,7 +50,8 @@ TIMESTEP = 1.0 / 120.0
 TABLE_GEOM = "table"
 TABLE_HALF_EXTENTS = (0.6, 0.6, 0.02)  # [m] of the visual table box (its top face at z = 0)
 # position servos of the floating wrist: kp [N/m | N m/rad], kv [N s/m | N m s/rad], force limit,
-# joint armature (reflected inertia of the arm that would carry the hand), ctrl range
+# joint armature (reflected inertia of the arm that would carry the hand), ctrl range (slides: a box
+# in world x, y, z [m], mapped into the chain's base frame R0; hinges: per angle [rad])
 WRIST_SLIDE = dict(kp=2000.0, kv=80.0, force=20.0, armature=0.5, ctrl=((-0.6, 0.6), (-0.6, 0.6), (-0.1, 0.8)))
 WRIST_HINGE = dict(kp=60.0, kv=2.0, force=2.0, armature=0.005, ctrl=(-np.pi, np.pi))
 WRIST_LINK_MASS = 0.01  # [kg] of each intermediate wrist link (MuJoCo needs mass on moving bodies)
