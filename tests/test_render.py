@@ -168,6 +168,10 @@ def test_backend_choice_and_missing_library_message(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "bogus")
     with pytest.raises(RenderError, match="MUJOCO_GL"):
         gl.choose_backend()
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    monkeypatch.setattr(gl, "LIBRARIES", {**gl.LIBRARIES, "osmesa": ("libOSMesa_missing.so.9",)})
+    with pytest.raises(RenderError, match="MUJOCO_GL=osmesa.*libosmesa6"):
+        gl.choose_backend()
     monkeypatch.delenv("MUJOCO_GL")
     monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
     monkeypatch.setattr(gl, "LIBRARIES", {"egl": ("libEGL_missing.so.9",), "osmesa": ("libOSMesa_missing.so.9",)})
@@ -216,3 +220,16 @@ def test_cli_writes_video_and_sheet_and_refuses_overwrite(gl, scene, tmp_path):
     im = Image.open(gif)
     assert im.n_frames == 3 and im.size == (48, 36)
     assert not gif.with_suffix(".png").exists()
+
+
+def test_scene_file_renders_like_the_built_scene(gl, scene, tmp_path):
+    """The MJCF regrind-scene writes (relative mesh paths) gives the same picture as the Scene."""
+    from stages.render.render import render_reference
+
+    arrays, meta = _reference(scene, 2, shift=(0.03, 0.0, 0.0))
+    path = scene.write(tmp_path / "scene.xml")
+    a = render_reference({**arrays, "meta": meta}, scene, width=48, height=36, frames=[1])
+    b = render_reference({**arrays, "meta": meta}, str(path), width=48, height=36, frames=[1])
+    c = render_reference({**arrays, "meta": meta}, None, width=48, height=36, frames=[1])  # from meta task/hand
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, c)

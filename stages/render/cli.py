@@ -98,8 +98,7 @@ def main(reference, out, sheet, no_sheet, sheet_frames, scene, width, height, fp
                          f"{t[0]:.3f}..{t[-1]:.3f} s)")
     names = () if no_markers else tuple(s.strip() for s in markers.split(",") if s.strip())
     cam = CameraSpec(lookat=lookat, distance=distance, azimuth=azimuth, elevation=elevation, track=track)
-    ref = {**arrays, "meta": meta}
-    frames = render_reference(ref, str(scene) if scene else None, width=width, height=height, frames=idx,
+    frames = render_reference(reference, str(scene) if scene else None, width=width, height=height, frames=idx,
                               camera=cam, markers=names, marker_radius=marker_radius)
     write_video(out, frames, fps=fps, force=force)
     click.echo(f"wrote {out} ({len(frames)} frames {width}x{height} at {fps:g} fps, GL {backend})")

@@ -47,6 +47,9 @@ def choose_backend() -> str:
     if env:
         if env not in BACKENDS + ("glfw",):
             raise RenderError(f"MUJOCO_GL={env!r}: expected one of egl, osmesa, glfw")
+        if env in BACKENDS and not _loadable(LIBRARIES[env]):  # (import mujoco itself would crash)
+            raise RenderError(f"MUJOCO_GL={env} but {LIBRARIES[env][0]} does not load: install {PACKAGES[env]} "
+                              f"(Debian/Ubuntu) or unset MUJOCO_GL")
         return env
     pyopengl = os.environ.get("PYOPENGL_PLATFORM", "").strip().lower()
     candidates = [pyopengl] if pyopengl in BACKENDS else list(BACKENDS)

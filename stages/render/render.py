@@ -35,6 +35,7 @@ MARKERS = {  # reference array -> rgba
 MARKER_ALIASES = {"object": "object_keypoints", "robot": "robot_keypoints", "human": "human_keypoints"}
 MARKER_RADIUS = 0.004  # [m]
 MARKER_EMISSION = 0.3
+SHADOW_SIZE = 2048  # shadow map texels: MuJoCo's 4096 looks the same here and is 1.5x slower in software GL
 BACKGROUND = (236, 238, 242)  # RGB where nothing is drawn (depth at the far plane)
 
 
@@ -110,7 +111,9 @@ def load_model(scene: Any, meta: Mapping[str, Any], source: str):
                 raise InputError(source, f"meta.{k}", "is missing; pass a scene (--scene)")
         scene = build_scene(meta["task"], meta["hand"])
     if isinstance(scene, mujoco.MjModel):
-        return scene, _object_slice(scene)
+        import copy
+
+        return copy.copy(scene), _object_slice(scene)  # a copy: we change its visual settings
     if isinstance(scene, (str, Path)):
         p = Path(scene)
         if not p.is_file():
@@ -198,6 +201,7 @@ def render_reference(
 
     m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), width)
     m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)
+    m.vis.quality.shadowsize = min(int(m.vis.quality.shadowsize), SHADOW_SIZE)
     d = mujoco.MjData(m)
 
     # camera: fixed lookat/distance from the rendered frames unless given
