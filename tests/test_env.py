@@ -367,3 +367,16 @@ def test_per_dof_alpha(env):
     cfg.action.alpha = list(np.linspace(0.01, 0.22, 22))
     e2 = TrackingEnv(env.mj_model, arrays, meta, cfg)
     np.testing.assert_allclose(np.asarray(e2._alpha), np.linspace(0.01, 0.22, 22), rtol=1e-6)
+
+
+def test_unlimited_wrist_hinge_targets_are_not_clamped(env):
+    """Retargeted wrist angles leave [-pi, pi]; the wrist hinges are unlimited, so their targets
+    must not be clamped to the actuators' ctrlrange (fingers keep theirs)."""
+    m = env.mj_model
+    for a in range(m.nu):
+        j = m.actuator_trnid[a, 0]
+        unlimited_hinge = m.jnt_type[j] == 3 and not m.jnt_limited[j]
+        if unlimited_hinge:
+            assert not m.actuator_ctrllimited[a]
+            assert np.isinf(float(env._ctrl_hi[a])) and np.isinf(float(env._ctrl_lo[a]))
+    assert np.all(np.isfinite(np.asarray(env._ctrl_hi)[6:]))

@@ -55,6 +55,9 @@ def default_config(task: str, hand: str) -> ConfigDict:
         # custom numerics bounding MJX collision work per geom-type group; None keeps the scene's
         max_contact_points=None, max_geom_pairs=None,
         simplify_collisions=False,  # True: only robot-object, robot-table, object-table pairs collide
+        # targets of unlimited hinges (the wrist rotations) are not clamped to the actuator's
+        # ctrlrange: retargeted wrist angles leave [-pi, pi] (e.g. ry = -7.6 rad)
+        unclamp_unlimited_hinges=True,
     ), type_safe=False)
     # residual action: q_target = q_ref(t) + alpha * a (per DoF); a in [-1, 1] nominally
     # alpha: None (use the three group values) or a list with one value per actuator (6 wrist + J)

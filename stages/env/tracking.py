@@ -80,6 +80,11 @@ class TrackingEnv(Env):
         m.opt.timestep = cfg.sim.dt
         m.opt.iterations = cfg.sim.solver_iterations
         m.opt.ls_iterations = cfg.sim.ls_iterations
+        if cfg.sim.get("unclamp_unlimited_hinges", True):
+            for a in range(m.nu):
+                j = m.actuator_trnid[a, 0]
+                if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and not m.jnt_limited[j]:
+                    m.actuator_ctrllimited[a] = 0
         self.layout = L = scene_layout(m, palm_body, fingertip_sites)
         if cfg.sim.simplify_collisions:
             simplify_collisions(m, L)
