@@ -233,3 +233,37 @@ def test_scene_file_renders_like_the_built_scene(gl, scene, tmp_path):
     c = render_reference({**arrays, "meta": meta}, None, width=48, height=36, frames=[1])  # from meta task/hand
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(a, c)
+
+
+def _hand_mask(scene, collision=None, W=96, H=72):
+    """Pixels of the hand: the default pose rendered with the hand in place vs 1 m away."""
+    from stages.render.render import CameraSpec, render_reference
+
+    arrays, meta = _reference(scene, 1)
+    away = {**arrays, "qpos": arrays["qpos"] + np.r_[0.0, 0.0, 1.0, np.zeros(scene.nq - 3)], "meta": meta}
+    cam = CameraSpec(lookat=(0.0, 0.0, 0.1), distance=0.5, azimuth=90.0, elevation=-30.0)
+    kw = dict(width=W, height=H, camera=cam, markers=(), collision=collision)
+    here = render_reference({**arrays, "meta": meta}, scene, **kw)[0].astype(int)
+    gone = render_reference(away, scene, **kw)[0].astype(int)
+    return np.abs(here - gone).sum(-1) > 30
+
+
+def test_wuji_vendor_meshes_render(gl):
+    """The WUJI hand's visuals are the vendor meshes (aiowuji): they draw, and their silhouette
+    matches the collision primitives' (shown automatically for a physics-only scene)."""
+    pytest.importorskip("aiowuji")
+    import mujoco
+
+    from stages.common.models.scene import build_scene
+    from stages.render.render import has_visual_geoms
+
+    full, bare = build_scene("scissors", "wuji"), build_scene("scissors", "wuji", visual=False)
+    assert np.sum(full.model.geom_type == mujoco.mjtGeom.mjGEOM_MESH) > 10
+    assert has_visual_geoms(full.model) and not has_visual_geoms(bare.model)
+    meshes, prims = _hand_mask(full), _hand_mask(bare)
+    assert meshes.sum() > 150 and prims.sum() > 150
+    iou = (meshes & prims).sum() / (meshes | prims).sum()
+    assert iou > 0.5, iou
+    # the visual scene with its collision geoms drawn too covers at least the meshes' pixels
+    both = _hand_mask(full, collision=True)
+    assert (both & meshes).sum() >= 0.9 * meshes.sum()

@@ -54,11 +54,13 @@ def _floats3(ctx, param, value):
 @click.option("--markers", default="object,robot,human", show_default=True,
               help="Keypoint markers to draw: comma list of object, robot, human.")
 @click.option("--no-markers", is_flag=True, help="Draw no keypoint markers.")
+@click.option("--collision/--no-collision", default=None,
+              help="Draw the collision geoms too (default: only for a scene without visual geoms).")
 @click.option("--marker-radius", type=float, default=0.004, show_default=True, help="Marker sphere radius [m].")
 @force_option
 @run_cli
 def main(reference, out, sheet, no_sheet, sheet_frames, scene, width, height, fps, stride, start, end, azimuth,
-         elevation, distance, lookat, track, markers, no_markers, marker_radius, force):
+         elevation, distance, lookat, track, markers, no_markers, collision, marker_radius, force):
     from stages.render.gl import choose_backend
 
     backend = choose_backend()  # before mujoco is imported: MUJOCO_GL / PYOPENGL_PLATFORM agree
@@ -99,7 +101,7 @@ def main(reference, out, sheet, no_sheet, sheet_frames, scene, width, height, fp
     names = () if no_markers else tuple(s.strip() for s in markers.split(",") if s.strip())
     cam = CameraSpec(lookat=lookat, distance=distance, azimuth=azimuth, elevation=elevation, track=track)
     frames = render_reference(reference, str(scene) if scene else None, width=width, height=height, frames=idx,
-                              camera=cam, markers=names, marker_radius=marker_radius)
+                              camera=cam, markers=names, marker_radius=marker_radius, collision=collision)
     write_video(out, frames, fps=fps, force=force)
     click.echo(f"wrote {out} ({len(frames)} frames {width}x{height} at {fps:g} fps, GL {backend})")
     if sheet is not None:

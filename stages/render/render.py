@@ -166,11 +166,14 @@ def render_reference(
     marker_radius: float = MARKER_RADIUS,
     frames: Sequence[int] | None = None,
     extra_points: Sequence[tuple[np.ndarray, Sequence[float]]] = (),
+    collision: bool | None = None,
     return_camera: bool = False,
 ):
     """Render reference frames; returns (N, height, width, 3) uint8 RGB (and, with
     ``return_camera``, the list of N ``PinholeCamera`` poses used).
 
+    ``collision``: also draw the collision geoms (group 3); None = only where the moving bodies
+    have no visual geom (a physics-only scene, ``regrind-scene --no-visual``).
     ``frames`` (indices) overrides ``fps``/``stride``. ``markers``: any of object, robot, human
     (reference arrays ``<name>_keypoints``; absent arrays are skipped). ``extra_points``: (points
     (N, P, 3) or (P, 3), rgba) drawn as further markers."""
@@ -217,6 +220,9 @@ def render_reference(
     cam.distance, cam.azimuth, cam.elevation = float(distance), float(camera.azimuth), float(camera.elevation)
     opt = mujoco.MjvOption()
     opt.sitegroup[:] = 0  # keypoint sites are drawn as markers instead
+    if collision is None:
+        collision = not has_visual_geoms(m)
+    opt.geomgroup[3] = int(bool(collision))
     n_markers = sum(p.shape[-2] for p, _ in points)
     scn = mujoco.MjvScene(m, maxgeom=int(m.ngeom) + n_markers + 100)
 
@@ -250,6 +256,13 @@ def render_reference(
     finally:
         con.free()
     return (out, cams) if return_camera else out
+
+
+def has_visual_geoms(m) -> bool:
+    """Whether a body that moves (not welded to the world) has a geom in the groups MuJoCo shows
+    by default (0-2)."""
+    moving = m.body_weldid[m.geom_bodyid] != 0
+    return bool(np.any(moving & (m.geom_group < 3) & (m.geom_rgba[:, 3] > 0)))
 
 
 def _add_spheres(scn, pts: np.ndarray, radius: float, rgba) -> None:
