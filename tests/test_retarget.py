@@ -102,7 +102,8 @@ def test_non_penetration_holds_when_the_demo_pushes_into_the_object(skeleton):
     assert max(pen_demo) > 5e-3
     res = run_skeleton(skeleton, kp, kp21)
     assert res.penetration.max() <= 2e-3
-    unconstrained = run_skeleton(skeleton, kp, kp21, RetargetConfig(constraints=False))
+    # (the contact term, two-sided, would push penetrating fingers out too: off for this ablation)
+    unconstrained = run_skeleton(skeleton, kp, kp21, RetargetConfig(constraints=False, contact=False))
     assert unconstrained.penetration.max() > 5e-3
 
 

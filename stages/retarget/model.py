@@ -42,6 +42,14 @@ class Contacts:
     jac: np.ndarray
     pairs: np.ndarray
     kind: np.ndarray
+    index: np.ndarray | None = None   # (m, 2) (hand geom index, environment geom index) into the model's lists
+
+    def extend(self, other: "Contacts") -> "Contacts":
+        """These pairs followed by ``other``'s."""
+        cat = np.concatenate
+        return Contacts(cat([self.phi, other.phi]), cat([self.normal, other.normal]), cat([self.point, other.point]),
+                        cat([self.jac, other.jac]), cat([self.pairs, other.pairs]), cat([self.kind, other.kind]),
+                        cat([self.index, other.index]))
 
     @property
     def max_penetration(self) -> float:
@@ -290,10 +298,10 @@ class SceneModel:
         return self.d.site_xpos[ids].copy()
 
     # ---------------------------------------------------------------------------------------------
-    def _candidates(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
-        """Broadphase: (hand index, env index) pairs whose bounding volumes are within margin
+    def lower_bounds(self) -> np.ndarray:
+        """(hand geoms, env geoms) lower bounds of the pairs' signed distances at the last forward()
         (hand geoms as bounding spheres; environment boxes as oriented boxes, planes as half
-        spaces, other geoms as bounding spheres)."""
+        spaces, other geoms as bounding spheres); excluded pairs are +inf."""
         m, d = self.m, self.d
         hc = d.geom_xpos[self.hand_geoms]
         hr = m.geom_rbound[self.hand_geoms]
@@ -311,20 +319,39 @@ class SceneModel:
         for j in self._env_plane:
             g = self.env_geoms[j]
             dist[:, j] = (hc - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)[:, 2] - hr
-        ok = (dist < margin) & self.allowed
-        return np.nonzero(ok)
+        dist[~self.allowed] = np.inf
+        return dist
+
+    def _candidates(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        """Broadphase: (hand index, env index) pairs whose bounding volumes are within margin."""
+        return np.nonzero(self.lower_bounds() < margin)
 
     def _tf(self, g: int) -> coal.Transform3s:
         return coal.Transform3s(self.d.geom_xmat[g].reshape(3, 3), self.d.geom_xpos[g])
 
-    def contacts(self, margin: float | None = None, jacobians: bool = True) -> Contacts:
+    def contacts(self, margin: float | None = None, jacobians: bool = True, eager: float | None = None,
+                 extra: np.ndarray | None = None, lb: np.ndarray | None = None) -> Contacts:
         """Signed distances of every allowed hand/environment pair within ``margin`` (at the last
-        forward()); with ``jacobians`` the constraint rows d(phi)/dq."""
+        forward()); with ``jacobians`` the constraint rows d(phi)/dq.
+
+        ``eager`` < margin computes only the pairs whose broadphase lower bound is below ``eager``
+        (plus the pairs of the (hand, env) mask ``extra``): every pair that can penetrate is among
+        them; the others are left to `lazy_rows` (the solver's exact constraint generation)."""
+        margin = self.margin if margin is None else margin
+        lb = self.lower_bounds() if lb is None else lb
+        ok = lb < (margin if eager is None else min(eager, margin))
+        if extra is not None:
+            ok |= extra & (lb < margin)
+        hi, ei = np.nonzero(ok)
+        return self.pair_contacts(hi, ei, jacobians, margin)
+
+    def pair_contacts(self, hi: np.ndarray, ei: np.ndarray, jacobians: bool = True,
+                      margin: float | None = None) -> Contacts:
+        """Coal signed distances (and rows) of the (hand index, env index) pairs, those closer
+        than ``margin`` kept (all when None)."""
         import time
 
         t0 = time.perf_counter()
-        margin = self.margin if margin is None else margin
-        hi, ei = self._candidates(margin)
         gh_all, ge_all = self.hand_geoms[hi], self.env_geoms[ei]
         used = np.unique(np.concatenate([gh_all, ge_all]))
         xpos, xmat = self.d.geom_xpos, self.d.geom_xmat
@@ -338,7 +365,7 @@ class SceneModel:
             P1[k] = res.getNearestPoint1()  # copied into the buffers (they are views into res)
             P2[k] = res.getNearestPoint2()
             NRM[k] = res.normal
-        keep = np.nonzero(PHI < margin)[0]
+        keep = np.nonzero(PHI < margin)[0] if margin is not None else np.arange(N)
         n = len(keep)
         phi, p1, nrm = PHI[keep], P1[keep], NRM[keep]
         nn = np.linalg.norm(nrm, axis=1)
@@ -349,6 +376,7 @@ class SceneModel:
             nn[bad] = np.maximum(np.linalg.norm(dp, axis=1), 1e-12)
         nrm = nrm / nn[:, None]
         pairs = np.stack([gh_all[keep], ge_all[keep]], axis=1) if n else np.zeros((0, 2), int)
+        index = np.stack([hi[keep], ei[keep]], axis=1) if n else np.zeros((0, 2), int)
         kind = self.env_kind[ei[keep]] if n else np.zeros(0, int)
         self.timers["distances"] += time.perf_counter() - t0
         jac = np.zeros((n, self.n))
@@ -365,4 +393,37 @@ class SceneModel:
                 # d(phi) = -n . v(point), v(point) = Jp dq + (Jr dq) x r, n . (w x r) = (r x n) . w
                 jac[sel] = -(nb @ Jp + rxn @ Jr)
             self.timers["kinematics"] += time.perf_counter() - t1
-        return Contacts(phi=phi, normal=nrm, point=p1, jac=jac, pairs=pairs, kind=kind)
+        return Contacts(phi=phi, normal=nrm, point=p1, jac=jac, pairs=pairs, kind=kind, index=index)
+
+    def geom_motion_bounds(self, dq: np.ndarray) -> np.ndarray:
+        """(hand geoms,) upper bounds on how far any point of each hand geom moves under the
+        linearised step dq: |Jp dq| + |Jr dq| (|geom centre - body origin| + geom bounding radius)."""
+        out = np.empty(len(self.hand_geoms))
+        bodies = self.m.geom_bodyid[self.hand_geoms]
+        for b in np.unique(bodies):
+            sel = np.nonzero(bodies == b)[0]
+            origin, Jp, Jr = self.body_jacobian(int(b))
+            g = self.hand_geoms[sel]
+            rho = np.linalg.norm(self.d.geom_xpos[g] - origin, axis=1) + self.m.geom_rbound[g]
+            out[sel] = np.linalg.norm(Jp @ dq) + np.linalg.norm(Jr @ dq) * rho
+        return out
+
+    def point_object_distances(self, points: np.ndarray, radius: float, cap: float) -> np.ndarray:
+        """(P,) signed distance [m] from spheres of ``radius`` at ``points`` to the object's
+        collision geoms (at the last kinematics), ``cap`` where no object geom is that close."""
+        obj = np.nonzero(self.env_kind == 0)[0]
+        out = np.full(len(points), float(cap))
+        if not len(obj):
+            return out
+        g = self.env_geoms[obj]
+        xpos, xmat = self.d.geom_xpos, self.d.geom_xmat
+        lb = (np.linalg.norm(points[:, None] - xpos[g][None], axis=2) - radius - self.m.geom_rbound[g][None])
+        sphere = coal.Sphere(float(max(radius, 1e-6)))
+        res = self._res
+        for i, j in zip(*np.nonzero(lb < cap), strict=True):
+            ge = int(g[j])
+            res.clear()
+            dist = coal.distance(sphere, coal.Transform3s(np.eye(3), points[i]), self.shapes[ge],
+                                 coal.Transform3s(xmat[ge].reshape(3, 3), xpos[ge]), self._req, res)
+            out[i] = min(out[i], dist)
+        return out

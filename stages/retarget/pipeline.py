@@ -84,7 +84,8 @@ def run_method(method: str, model: SceneModel, hand, inp: RetargetInputs, cfg: R
     cfg = cfg or RetargetConfig()
     if method == "interaction-mesh":
         return retarget_interaction_mesh(model, hand, inp.object_qpos, inp.object_joint, inp.object_keypoints,
-                                         inp.human_keypoints, inp.human_keypoints21, cfg, progress)
+                                         inp.human_keypoints, inp.human_keypoints21, cfg, progress,
+                                         scale=inp.scale)
     from .baselines import retarget_ik, retarget_ik_project
 
     if method == "ik":
@@ -189,6 +190,9 @@ def reference_arrays(res: RetargetResult, inp: RetargetInputs, model: SceneModel
         arrays["fingertip_pos"] = np.array(tips)
     if res.object_distance is not None:
         arrays["object_distance"] = res.object_distance
+    if res.contact_mask is not None:
+        arrays["contact_mask"] = res.contact_mask.astype(bool)
+        arrays["contact_distance"] = res.contact_distance
     return arrays
 
 

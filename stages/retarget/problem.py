@@ -26,6 +26,8 @@ class Linearization:
     q: np.ndarray
     keypoints: np.ndarray          # (K, 3)
     keypoint_jac: np.ndarray       # (K, 3, n)
+    contacts: Contacts | None = None       # hand/environment pairs at q (non-penetration, contact task)
+    lower_bounds: np.ndarray | None = None  # (hand geoms, env geoms) broadphase bounds at q (lazy rows)
 
 
 class LaplacianTask:
@@ -73,6 +75,56 @@ class SmoothnessTask:
 
     def jacobian(self, lin: Linearization) -> np.ndarray:
         return np.diag(self.sqrt_w)
+
+
+class ContactTask:
+    """Contact preservation: sum_k w (phi_k(q) - target)^2 over the keypoints in contact, phi_k =
+    the soft minimum (length scale ``tau``) of the signed distances between the collision geoms of
+    the robot body carrying keypoint k's site and the object's (pairs from ``lin.contacts``;
+    capped at ``cap``: flat where no pair is that close). Linearised as phi + n^T (J_A - J_B) dq:
+    the non-penetration rows, softmax-weighted."""
+
+    def __init__(self, groups: list[np.ndarray], weight: float, target: float, cap: float, tau: float = 2.5e-4):
+        self.groups = [np.asarray(g, int) for g in groups]   # hand-geom indices (into SceneModel.hand_geoms)
+        self.sqrt_w, self.target, self.cap = float(np.sqrt(weight)), float(target), float(cap)
+        self.tau = float(tau)
+
+    def _rows(self, contacts: Contacts | None) -> list[np.ndarray]:
+        if contacts is None or not len(contacts.phi):
+            return [np.zeros(0, int)] * len(self.groups)
+        obj = contacts.kind == 0
+        return [np.nonzero(obj & np.isin(contacts.index[:, 0], g) & (contacts.phi < self.cap))[0] for g in self.groups]
+
+    def softmin(self, contacts: Contacts | None) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+        """Per group the soft minimum -tau log(sum exp(-phi/tau) + exp(-cap/tau)) of its pairs'
+        distances, the pairs' rows and their gradient weights (softmax): smooth where the closest
+        pair changes (e.g. along the convex pieces of a ring), continuous as pairs enter the cap."""
+        d, rows_all, ws = np.full(len(self.groups), self.cap), self._rows(contacts), []
+        for i, rows in enumerate(rows_all):
+            if not len(rows):
+                ws.append(np.zeros(0))
+                continue
+            x = np.append(-contacts.phi[rows], -self.cap) / self.tau
+            e = np.exp(x - x.max())
+            d[i] = -self.tau * (x.max() + np.log(e.sum()))
+            ws.append(e[:-1] / e.sum())
+        return d, rows_all, ws
+
+    def distances(self, contacts: Contacts | None) -> np.ndarray:
+        """(groups,) the closest robot-geom/object distance per group (``cap`` when none is closer)."""
+        return np.array([min(float(contacts.phi[r].min()), self.cap) if len(r) else self.cap
+                         for r in self._rows(contacts)])
+
+    def residual(self, lin: Linearization) -> np.ndarray:
+        return self.sqrt_w * (self.softmin(lin.contacts)[0] - self.target)
+
+    def jacobian(self, lin: Linearization) -> np.ndarray:
+        J = np.zeros((len(self.groups), len(lin.q)))
+        _, rows, ws = self.softmin(lin.contacts)
+        for i in range(len(self.groups)):
+            if len(rows[i]):
+                J[i] = ws[i] @ lin.contacts.jac[rows[i]]
+        return self.sqrt_w * J
 
 
 class JointLimit:

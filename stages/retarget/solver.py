@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 from .mesh import InteractionMesh
 from .model import SceneModel
 from .problem import (
+    ContactTask,
     JointLimit,
     KeypointTask,
     LaplacianTask,
@@ -47,7 +48,23 @@ class RetargetConfig:
     penetration_tol: float = 2e-3        # frames deeper than this are flagged [m]
     ftol: float = 1e-4                   # stop when the relative cost decrease is below this
     atol: float = 1e-12                  # ... or the absolute decrease below this
+    xtol: float = 5e-3                   # ... or every |dq_i| is below this fraction of its trust radius
+                                         # (100 um, 1.25 mrad: distances between polytopes are only
+                                         # piecewise smooth, so the contact term can stall there)
     constraints: bool = True             # non-penetration on/off (off only for ablations)
+    eager_margin: float | None = 0.01    # pairs whose broadphase bound is below this get Coal distances up
+                                         # front; the rest of the margin only when a step could reach them
+                                         # (exact lazy rows, same QP solution); None: every pair up front
+    contact: bool = True                 # contact preservation on/off
+    contact_weight: float = 100.0        # weight of (phi - target)^2 per contacting keypoint [cost/m^2]
+    contact_target: float = 7.5e-4       # robot finger geom / object distance asked for [m]
+    contact_softmin: float = 2.5e-4      # length scale of the soft minimum over the finger's geom pairs [m]
+    contact_on: float = 0.01             # human gap (keypoint-surface distance - finger radius) that
+    contact_off: float = 0.015           # starts / ends a contact, x object scale [m] (hysteresis)
+    contact_min_frames: int = 6          # contact/no-contact runs shorter than this are merged away
+    human_finger_radius: float = 0.008   # human finger radius at 1x (synth ground truth convention) [m]
+    contact_keypoints: tuple[str, ...] | None = None  # human keypoints eligible (None: every finger keypoint)
+    contact_margin: float = 0.05         # robot pairs of a contacting keypoint's geoms computed within this [m]
     qp_solver: str = "osqp"              # qpsolvers backend ("daqp": dense active set, faster here)
 
 
@@ -61,6 +78,7 @@ class FrameResult:
     iterations: int
     object_distance: float
     time: float
+    contact_distance: np.ndarray | None = None   # (K,) robot geom-object distance of contacting keypoints (NaN else)
 
 
 @dataclass
@@ -90,6 +108,8 @@ class RetargetResult:
     wrist_quat: np.ndarray
     flagged: np.ndarray
     object_distance: np.ndarray | None = None   # (T,) closest hand-object signed distance [m]
+    contact_mask: np.ndarray | None = None      # (T, K) keypoints held in contact
+    contact_distance: np.ndarray | None = None  # (T, K) their robot geom-object distance [m] (NaN else)
     timers: Timers = field(default_factory=Timers)
 
 
@@ -165,16 +185,77 @@ class InteractionMeshRetargeter:
         self.joint_limit = JointLimit(model.lower, model.upper)
         self.timers = Timers()
 
-    def linearize(self, q: np.ndarray) -> Linearization:
-        self.model.forward(q)
-        return Linearization(q=q, keypoints=self.model.keypoints(), keypoint_jac=self.model.keypoint_jacobians())
+    def linearize(self, q: np.ndarray, extra: np.ndarray | None = None) -> Linearization:
+        """Kinematics, keypoint Jacobians and (with the constraints or a contact task) the pairs at q;
+        ``extra``: (hand, env) pairs computed whatever their bound (the contact task's)."""
+        model, cfg = self.model, self.cfg
+        model.forward(q)
+        lin = Linearization(q=q, keypoints=model.keypoints(), keypoint_jac=model.keypoint_jacobians())
+        if cfg.constraints or extra is not None:
+            lin.lower_bounds = model.lower_bounds()
+            lin.contacts = model.contacts(eager=cfg.eager_margin, extra=extra, lb=lin.lower_bounds)
+        return lin
 
     @staticmethod
     def cost(tasks, lin: Linearization) -> float:
         return float(sum(np.sum(t.residual(lin) ** 2) for t in tasks))
 
+    def solve_step(self, lin: Linearization, tasks, boxes) -> tuple[object, np.ndarray | None]:
+        """One QP (model state at lin.q). With ``eager_margin`` the non-penetration rows of the pairs
+        left out of ``lin.contacts`` are generated lazily: after each solve, every skipped pair that
+        the step could move within the clearance (broadphase bound <= motion bound of its hand
+        geom under dq + clearance) gets its Coal distance and row; if any such row is violated,
+        they join the QP and it is solved again. The result is the full QP's solution."""
+        cfg, model = self.cfg, self.model
+        contacts = lin.contacts
+        computed = None
+        for _ in range(8):
+            ineq = [NonPenetration(contacts, cfg.clearance)] if cfg.constraints else []
+            t0 = time.perf_counter()
+            qp = build_qp(lin, tasks, boxes, ineq, cfg.damping)
+            dq = solve_qp(qp, solver=cfg.qp_solver)
+            self.timers.qp += time.perf_counter() - t0
+            if dq is None or not cfg.constraints or cfg.eager_margin is None or lin.lower_bounds is None:
+                return qp, dq
+            if computed is None:
+                computed = np.zeros(lin.lower_bounds.shape, bool)
+                computed[contacts.index[:, 0], contacts.index[:, 1]] = True
+            motion = model.geom_motion_bounds(dq)
+            reach = (lin.lower_bounds < model.margin) & ~computed \
+                & (lin.lower_bounds <= motion[:, None] + cfg.clearance + 1e-9)
+            hi, ei = np.nonzero(reach)
+            if not len(hi):
+                return qp, dq
+            extra = model.pair_contacts(hi, ei, jacobians=True)
+            computed[hi, ei] = True
+            if len(extra.phi):
+                contacts = contacts.extend(extra)
+            if not np.any(extra.phi + extra.jac @ dq < cfg.clearance - 1e-6):
+                return qp, dq
+        return qp, dq
+
+    def object_distance(self, lin: Linearization) -> float:
+        """Exact closest hand-object distance at lin.q (capped at the margin): the computed pairs,
+        then every skipped object pair whose bound is below the best so far."""
+        model = self.model
+        c = lin.contacts
+        if c is None:
+            return model.contacts(jacobians=False).object_distance(model.margin)
+        best = c.object_distance(model.margin)
+        if lin.lower_bounds is None:
+            return best
+        lb = lin.lower_bounds.copy()
+        lb[c.index[:, 0], c.index[:, 1]] = np.inf
+        lb[:, model.env_kind != 0] = np.inf
+        hi, ei = np.nonzero(lb < best)
+        if len(hi):
+            best = min(best, model.pair_contacts(hi, ei, jacobians=False).object_distance(model.margin))
+        return best
+
     def solve_frame(self, object_points: np.ndarray, human_points: np.ndarray, q_init: np.ndarray,
-                    q_prev: np.ndarray | None, max_iter: int) -> FrameResult:
+                    q_prev: np.ndarray | None, max_iter: int, contact_groups: list | None = None) -> FrameResult:
+        """``contact_groups``: per keypoint its robot hand-geom indices when the keypoint is in
+        contact this frame, else None (no contact term when None or all None)."""
         cfg, model = self.cfg, self.model
         t_start = time.perf_counter()
         t0 = time.perf_counter()
@@ -184,36 +265,40 @@ class InteractionMeshRetargeter:
         lap = LaplacianTask(mesh, w)
         tasks = [lap, SmoothnessTask(q_init, cfg.first_smooth_weight) if q_prev is None
                  else SmoothnessTask(q_prev, cfg.smooth_weight)]
+        inc = [i for i, g in enumerate(contact_groups or []) if g is not None and len(g)]
+        extra, contact = None, None
+        q = np.clip(q_init, model.lower, model.upper)
+        if inc:
+            extra = np.zeros((len(model.hand_geoms), len(model.env_geoms)), bool)
+            extra[np.ix_(np.concatenate([contact_groups[i] for i in inc]), np.nonzero(model.env_kind == 0)[0])] = True
+        lin = self.linearize(q, extra)
+        if inc:
+            reported = ContactTask([contact_groups[i] for i in inc], 0.0, 0.0, cfg.contact_margin)
+            contact = ContactTask([contact_groups[i] for i in inc], cfg.contact_weight, cfg.contact_target,
+                                  cfg.contact_margin, cfg.contact_softmin)
+            tasks.append(contact)
         boxes = [self.joint_limit, TrustRegion(self.radius)]
         if q_prev is not None:
             boxes.append(VelocityLimit(q_prev, self.vmax, self.dt))
-        q = np.clip(q_init, model.lower, model.upper)
-        lin = self.linearize(q)
         cost = self.cost(tasks, lin)
         status, it = ITERATION_LIMIT, 0
-        contacts = model.contacts() if cfg.constraints else None
-        pen = contacts.max_penetration if contacts is not None else 0.0
+        pen = lin.contacts.max_penetration if lin.contacts is not None else 0.0
         radius = self.radius.copy()
         for it in range(1, max_iter + 1):  # noqa: B007 (it is the iteration count reported)
-            ineq = [NonPenetration(contacts, cfg.clearance)] if cfg.constraints else []
             boxes[1] = TrustRegion(radius)
-            t0 = time.perf_counter()
-            qp = build_qp(lin, tasks, boxes, ineq, cfg.damping)
-            dq = solve_qp(qp, solver=cfg.qp_solver)
+            qp, dq = self.solve_step(lin, tasks, boxes)
             if dq is None:  # retry without the trust region before giving up on this frame
-                qp = build_qp(lin, tasks, [b for b in boxes if not isinstance(b, TrustRegion)], ineq, cfg.damping)
-                dq = solve_qp(qp, solver=cfg.qp_solver)
-            self.timers.qp += time.perf_counter() - t0
+                qp, dq = self.solve_step(lin, tasks, [b for b in boxes if not isinstance(b, TrustRegion)])
             if dq is None:
                 status = QP_FAILED
                 break
-            if pen <= cfg.clearance and qp.predicted_decrease(dq) <= cfg.ftol * cost + cfg.atol:
-                status = SOLVED  # even the linearised problem cannot improve: converged
+            if pen <= cfg.clearance and (qp.predicted_decrease(dq) <= cfg.ftol * cost + cfg.atol
+                                         or np.all(np.abs(dq) <= cfg.xtol * self.radius)):
+                status = SOLVED  # even the linearised problem cannot improve (or only by a tiny step): converged
                 break
             q_try = q + dq
-            lin_try = self.linearize(q_try)
-            contacts_try = model.contacts() if cfg.constraints else None
-            pen_try = contacts_try.max_penetration if contacts_try is not None else 0.0
+            lin_try = self.linearize(q_try, extra)
+            pen_try = lin_try.contacts.max_penetration if lin_try.contacts is not None else 0.0
             new_cost = self.cost(tasks, lin_try)
             deeper = pen_try > max(pen, cfg.accept_penetration)
             worse = new_cost > cost and not (pen > cfg.clearance and pen_try < pen)
@@ -221,25 +306,31 @@ class InteractionMeshRetargeter:
                 # the linearisation was too optimistic (constraints or cost): shrink the trust
                 # region and retry from the same iterate
                 radius = 0.25 * radius
-                self.linearize(q)
-                if radius.max() < 1e-6 and pen <= cfg.clearance:
+                model.forward(q)
+                if np.all(radius <= cfg.xtol * self.radius) and pen <= cfg.clearance:
                     status = SOLVED
                     break
                 continue
             radius = np.minimum(2.0 * radius, self.radius)
-            q, lin, contacts, pen = q_try, lin_try, contacts_try, pen_try
+            q, lin, pen = q_try, lin_try, pen_try
             improved = cost - new_cost > cfg.ftol * cost + cfg.atol
             cost = new_cost
             if not improved and pen <= cfg.clearance:
                 status = SOLVED
                 break
-        self.model.forward(q)
-        if contacts is None:
-            contacts = model.contacts(jacobians=False)
+        model.forward(q)
+        if lin.contacts is None:
+            penetration = model.contacts(jacobians=False).max_penetration
+        else:
+            penetration = lin.contacts.max_penetration
+        cdist = None
+        if contact_groups is not None:
+            cdist = np.full(len(contact_groups), np.nan)
+            if inc:
+                cdist[inc] = reported.distances(lin.contacts)
         return FrameResult(q=q, status=status, objective=cost, energy=lap.energy(lin.keypoints),
-                           penetration=contacts.max_penetration, iterations=it,
-                           object_distance=contacts.object_distance(model.margin),
-                           time=time.perf_counter() - t_start)
+                           penetration=penetration, iterations=it, object_distance=self.object_distance(lin),
+                           time=time.perf_counter() - t_start, contact_distance=cdist)
 
 
 def initial_guess(model: SceneModel, hand, human_keypoints21: np.ndarray) -> np.ndarray:
@@ -257,15 +348,31 @@ def initial_guess(model: SceneModel, hand, human_keypoints21: np.ndarray) -> np.
 def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, object_joint: np.ndarray | None,
                               object_keypoints: np.ndarray, human_keypoints: np.ndarray,
                               human_keypoints21: np.ndarray, cfg: RetargetConfig | None = None,
-                              progress=None) -> RetargetResult:
+                              progress=None, scale: float = 1.0) -> RetargetResult:
     """Retarget T frames. ``object_qpos`` (T, 7) pos + quat wxyz, ``object_joint`` (T,) or None,
     ``object_keypoints`` (T, 50, 3), ``human_keypoints`` (T, K, 3) in keypoint-map order, and
-    ``human_keypoints21`` (T, 21, 3) (for the first frame's wrist frame); all already scaled."""
+    ``human_keypoints21`` (T, 21, 3) (for the first frame's wrist frame); all already scaled by
+    the object scale ``scale`` (which scales the human finger radius and the contact thresholds)."""
+    from .contact import contact_flags, contact_groups, human_gaps
+
     cfg = cfg or RetargetConfig()
     solver = InteractionMeshRetargeter(model, cfg, hand)
     for k in model.timers:
         model.timers[k] = 0.0
     T = len(object_qpos)
+    K = human_keypoints.shape[1]
+    groups = contact_groups(model)
+    if cfg.contact_keypoints is not None:
+        groups = [g if n in cfg.contact_keypoints else np.zeros(0, int) for g, n in zip(groups, model.keypoint_names, strict=True)]
+    if cfg.contact:
+        eligible = np.array([len(g) > 0 for g in groups])
+        gaps = np.full((T, K), np.inf)
+        if eligible.any():
+            gaps[:, eligible] = human_gaps(model, object_qpos, object_joint, human_keypoints[:, eligible],
+                                           cfg.human_finger_radius * scale, 2.0 * cfg.contact_off * scale)
+        cmask = contact_flags(gaps, cfg.contact_on * scale, cfg.contact_off * scale, cfg.contact_min_frames)
+    else:
+        cmask = np.zeros((T, K), bool)
     frames = range(T) if progress is None else progress(range(T))
     out: list[FrameResult] = []
     kps, wpos, wquat, qpos = [], [], [], []
@@ -275,9 +382,11 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
         model.set_object(object_qpos[t, :3], object_qpos[t, 3:7], None if object_joint is None else object_joint[t])
         if q_prev is None:
             q_init = initial_guess(model, hand, human_keypoints21[0])
-            r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_init, None, cfg.first_iterations)
+            r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_init, None, cfg.first_iterations,
+                                   [g if c else None for g, c in zip(groups, cmask[t], strict=True)])
         else:
-            r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_prev, q_prev, cfg.iterations)
+            r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_prev, q_prev, cfg.iterations,
+                                   [g if c else None for g, c in zip(groups, cmask[t], strict=True)])
         out.append(r)
         q_prev = r.q
         model.forward(r.q)
@@ -299,7 +408,8 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
         solve_time=np.array([r.time for r in out]), robot_keypoints=np.array(kps),
         wrist_pos=np.array(wpos), wrist_quat=np.array(wquat),
         flagged=(status == QP_FAILED) | (pen > cfg.penetration_tol), timers=timers,
-        object_distance=np.array([r.object_distance for r in out]),
+        object_distance=np.array([r.object_distance for r in out]), contact_mask=cmask,
+        contact_distance=np.array([r.contact_distance for r in out]),
     )
 
 
