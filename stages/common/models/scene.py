@@ -53,7 +53,9 @@ TABLE_HALF_EXTENTS = (0.6, 0.6, 0.02)  # [m] of the visual table box (its top fa
 # joint armature (reflected inertia of the arm that would carry the hand), ctrl range (slides: a box
 # in world x, y, z [m], mapped into the chain's base frame R0; hinges: per angle [rad])
 WRIST_SLIDE = dict(kp=2000.0, kv=80.0, force=20.0, armature=0.5, ctrl=((-0.6, 0.6), (-0.6, 0.6), (-0.1, 0.8)))
-WRIST_HINGE = dict(kp=60.0, kv=2.0, force=2.0, armature=0.005, ctrl=(-np.pi, np.pi))
+# hinges: the wrist joints are unlimited and a retargeted spin (the screwdriver's 1.2 turns) takes
+# them well past +-pi (ry = -7.6 rad seen), so the targets may span +-4 pi
+WRIST_HINGE = dict(kp=60.0, kv=2.0, force=2.0, armature=0.005, ctrl=(-4 * np.pi, 4 * np.pi))
 WRIST_LINK_MASS = 0.01  # [kg] of each intermediate wrist link (MuJoCo needs mass on moving bodies)
 MJX_NUMERICS = {"max_contact_points": 32, "max_geom_pairs": 24}
 SOLVER = dict(iterations=8, ls_iterations=16)  # 4 diverged in 1 of 4096 float32 GPU envs (H100 run)
