@@ -276,3 +276,94 @@ def test_reference_metrics_on_constructed_arrays():
     assert m["laplacian_energy_mean"] == 2.0 and m["solve_time_mean_ms"] == pytest.approx(10.0)
     arrays["joint_pos"] = joints * [1.0, 0.0]  # only the cubic: jerk 3 rad/s^3 on one of two joints
     assert reference_metrics(arrays, meta)["jerk_rms"] == pytest.approx(3.0 / np.sqrt(2.0), rel=1e-6)
+
+
+def test_contact_flags_hysteresis_and_short_runs():
+    from stages.retarget.contact import contact_flags
+
+    g = np.array([20, 12, 9, 11, 14, 16, 9, 8, 30, 30, 30, 9, 30, 30, 30], float)[:, None] * 1e-3
+    F, T = False, True
+    f = contact_flags(g, on=0.010, off=0.015, min_frames=1)[:, 0]
+    # starts below 10 mm, holds while <= 15 mm (11, 14), ends at 16; again from 9 until 30
+    assert f.tolist() == [F, F, T, T, T, F, T, T, F, F, F, T, F, F, F]
+    f3 = contact_flags(g, on=0.010, off=0.015, min_frames=3)[:, 0]
+    # the 1-frame break at index 5 is filled, the lone contact at index 11 dropped
+    assert f3.tolist() == [F, F, T, T, T, T, T, T, F, F, F, F, F, F, F]
+
+
+def test_point_object_distances_against_the_box(skeleton):
+    import mujoco
+
+    hand, sm = skeleton
+    sm.set_object(BOX_POS, np.array([1.0, 0, 0, 0]))
+    mujoco.mj_kinematics(sm.m, sm.d)
+    top = BOX_POS[2] + BOX_HALF[2]
+    pts = np.array([[0.01, 0.0, top + 0.02], [0.0, 0.0, top + 0.5], [BOX_HALF[0] + 0.013, 0.0, BOX_POS[2]]])
+    d = sm.point_object_distances(pts, 0.008, cap=0.1)
+    assert np.allclose(d, [0.012, 0.1, 0.005], atol=1e-6)
+
+
+def test_contact_term_drives_a_finger_onto_the_box(skeleton):
+    """A single finger (the index tip's body) pulled by the contact term alone ends at the target
+    distance from the box (Coal soft-min of its geom pairs; checked with MuJoCo's own geom
+    distance), and the non-penetration rows keep it out."""
+    import mujoco
+
+    from stages.retarget.contact import contact_groups
+    from stages.retarget.problem import (
+        ContactTask,
+        JointLimit,
+        NonPenetration,
+        SmoothnessTask,
+        TrustRegion,
+        build_qp,
+        solve_qp,
+    )
+
+    hand, sm = skeleton
+    q, _, _ = skeleton_demo(sm, T=1, height=0.05, seed=2)
+    q = q[0]
+    sm.set_object(BOX_POS, np.array([1.0, 0, 0, 0]))
+    k = sm.keypoint_names.index("index_tip")
+    group = contact_groups(sm)[k]
+    assert len(group) > 0
+    target = 7.5e-4
+    task = ContactTask([group], 100.0, target, cap=0.1)
+    extra = np.zeros((len(sm.hand_geoms), len(sm.env_geoms)), bool)
+    extra[np.ix_(group, np.nonzero(sm.env_kind == 0)[0])] = True
+
+    def lin_at(qq):
+        sm.forward(qq)
+        return Linearization(qq, sm.keypoints(), sm.keypoint_jacobians(), sm.contacts(extra=extra))
+
+    lin = lin_at(q)
+    d0 = task.distances(lin.contacts)[0]
+    assert 0.01 < d0 < 0.09  # ~7 cm
+    radius = np.r_[np.full(3, 0.005), np.full(sm.n - 3, 0.05)]
+    for _ in range(30):
+        qp = build_qp(lin, [task, SmoothnessTask(q, 1e-8)], [JointLimit(sm.lower, sm.upper), TrustRegion(radius)],
+                      [NonPenetration(lin.contacts, 5e-4)], 1e-10)
+        dq = solve_qp(qp)
+        assert dq is not None
+        q = q + dq
+        lin = lin_at(q)
+    d = task.distances(lin.contacts)[0]
+    soft = task.softmin(lin.contacts)[0][0]
+    assert abs(soft - target) < 5e-5
+    assert 5e-4 - 5e-5 <= d <= target + 5e-4
+    assert lin.contacts.max_penetration == 0.0
+    box = mujoco.mj_name2id(sm.m, mujoco.mjtObj.mjOBJ_GEOM, "box_geom")
+    assert box >= 0
+    mj = min(mujoco.mj_geomDistance(sm.m, sm.d, int(sm.hand_geoms[g]), box, 0.05, None) for g in group)
+    assert abs(mj - d) < 1e-4
+
+
+def test_lazy_non_penetration_rows_give_the_full_qp_solution(skeleton):
+    """Pairs farther than the eager margin enter the QP only when a step could reach them: the
+    retargeted trajectory equals the one with every pair within 0.1 m in every QP."""
+    q, kp, kp21 = skeleton_demo(skeleton[1], T=12, height=0.04, seed=3)
+    lazy = run_skeleton(skeleton, kp, kp21, RetargetConfig())
+    full = run_skeleton(skeleton, kp, kp21, RetargetConfig(eager_margin=None))
+    assert np.abs(lazy.q - full.q).max() < 1e-4
+    assert np.abs(lazy.penetration - full.penetration).max() < 1e-5
+    assert np.allclose(lazy.object_distance, full.object_distance, atol=1e-5)

@@ -60,9 +60,22 @@ def test_interaction_mesh_on_synthetic_demo(motions, task, hand):
         arrays = reference_arrays(res, inp, model, scene.cfg)
         meta = reference_meta(task, scene.cfg, method, inp, model, res, cfg, pickup, use)
         rows[method] = reference_metrics(arrays, meta)
+        if method == "interaction-mesh":
+            im_arrays = arrays
     im, ik = rows["interaction-mesh"], rows["ik"]
     print(f"{task}/{hand}: " + "; ".join(f"{k}: pen max {r['penetration_max_mm']:.2f} mm, energy "
-                                         f"{r['laplacian_energy_mean']:.3e}" for k, r in rows.items()))
+                                         f"{r['laplacian_energy_mean']:.3e}" for k, r in rows.items())
+          + f"; contact distance median {im['contact_distance_median_mm']:.2f} mm")
+    # contact preservation: the fingers the human holds on the object touch it (within a few mm;
+    # without the term LEAP's stayed ~16 mm (scissors) / 3 mm (screwdriver) away)
+    mask = im_arrays["contact_mask"]
+    assert mask.shape == im_arrays["human_keypoints"].shape[:2] and mask.any()
+    names = [n for n, c in zip(inp.keypoint_names, mask.any(0), strict=True) if c]
+    assert "thumb_tip" in names and "middle_tip" in names
+    cd = im_arrays["contact_distance"][mask]
+    assert np.all(np.isfinite(cd)) and np.all(np.isnan(im_arrays["contact_distance"][~mask]))
+    assert im["contact_distance_median_mm"] <= 3.0
+    assert np.all(cd >= -2e-3)
     assert im["penetration_max_mm"] <= 2.0
     assert im["laplacian_energy_mean"] < ik["laplacian_energy_mean"]
     assert im["joint_limit_violation_max"] <= 1e-9

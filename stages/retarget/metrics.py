@@ -12,6 +12,7 @@ METRICS = (
     ("velocity_violation_frames", "frames over a velocity bound"),
     ("keypoint_error_mean_mm", "mean robot-human keypoint distance [mm]"),
     ("object_distance_median_mm", "median closest hand-object distance [mm]"),
+    ("contact_distance_median_mm", "median robot finger-object distance in contact [mm]"),
     ("jerk_rms", "RMS joint jerk [rad/s^3]"),
     ("flagged_frames", "flagged frames"),
     ("solve_time_mean_ms", "mean solve time per frame [ms]"),
@@ -32,7 +33,11 @@ def reference_metrics(arrays: dict, meta: dict, tol: float = 1e-6) -> dict[str, 
         "object_distance_median_mm": (1e3 * float(np.median(arrays["object_distance"]))
                                       if "object_distance" in arrays else float("nan")),
         "solve_time_mean_ms": 1e3 * float(np.mean(arrays["solve_time"])),
+        "contact_distance_median_mm": float("nan"),
     }
+    if "contact_mask" in arrays and np.any(arrays["contact_mask"]):
+        cd = np.asarray(arrays["contact_distance"], float)[np.asarray(arrays["contact_mask"], bool)]
+        out["contact_distance_median_mm"] = 1e3 * float(np.median(cd))
     rng = meta.get("variable_range")
     if rng is not None:
         r = np.asarray(rng, float)

@@ -86,7 +86,8 @@ class ContactTask:
 
     def __init__(self, groups: list[np.ndarray], weight: float, target: float, cap: float, tau: float = 2.5e-4):
         self.groups = [np.asarray(g, int) for g in groups]   # hand-geom indices (into SceneModel.hand_geoms)
-        self.sqrt_w, self.target, self.cap = float(np.sqrt(weight)), float(target), float(cap)
+        self.sqrt_w = np.sqrt(np.broadcast_to(np.asarray(weight, float), (len(self.groups),)))  # per group
+        self.target, self.cap = float(target), float(cap)
         self.tau = float(tau)
 
     def _rows(self, contacts: Contacts | None) -> list[np.ndarray]:
@@ -124,7 +125,7 @@ class ContactTask:
         for i in range(len(self.groups)):
             if len(rows[i]):
                 J[i] = ws[i] @ lin.contacts.jac[rows[i]]
-        return self.sqrt_w * J
+        return self.sqrt_w[:, None] * J
 
 
 class JointLimit:

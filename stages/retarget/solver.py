@@ -61,6 +61,7 @@ class RetargetConfig:
     contact_softmin: float = 2.5e-4      # length scale of the soft minimum over the finger's geom pairs [m]
     contact_on: float = 0.01             # human gap (keypoint-surface distance - finger radius) that
     contact_off: float = 0.015           # starts / ends a contact, x object scale [m] (hysteresis)
+    contact_ramp: int = 12               # a contact's weight ramps in linearly over this many frames (smooth onset)
     contact_min_frames: int = 6          # contact/no-contact runs shorter than this are merged away
     human_finger_radius: float = 0.008   # human finger radius at 1x (synth ground truth convention) [m]
     contact_keypoints: tuple[str, ...] | None = None  # human keypoints eligible (None: every finger keypoint)
@@ -253,9 +254,11 @@ class InteractionMeshRetargeter:
         return best
 
     def solve_frame(self, object_points: np.ndarray, human_points: np.ndarray, q_init: np.ndarray,
-                    q_prev: np.ndarray | None, max_iter: int, contact_groups: list | None = None) -> FrameResult:
+                    q_prev: np.ndarray | None, max_iter: int, contact_groups: list | None = None,
+                    contact_scale: np.ndarray | None = None) -> FrameResult:
         """``contact_groups``: per keypoint its robot hand-geom indices when the keypoint is in
-        contact this frame, else None (no contact term when None or all None)."""
+        contact this frame, else None (no contact term when None or all None); ``contact_scale``
+        (K,) multiplies each keypoint's contact weight (the onset ramp)."""
         cfg, model = self.cfg, self.model
         t_start = time.perf_counter()
         t0 = time.perf_counter()
@@ -274,7 +277,8 @@ class InteractionMeshRetargeter:
         lin = self.linearize(q, extra)
         if inc:
             reported = ContactTask([contact_groups[i] for i in inc], 0.0, 0.0, cfg.contact_margin)
-            contact = ContactTask([contact_groups[i] for i in inc], cfg.contact_weight, cfg.contact_target,
+            wk = cfg.contact_weight * (np.ones(len(inc)) if contact_scale is None else np.asarray(contact_scale)[inc])
+            contact = ContactTask([contact_groups[i] for i in inc], wk, cfg.contact_target,
                                   cfg.contact_margin, cfg.contact_softmin)
             tasks.append(contact)
         boxes = [self.joint_limit, TrustRegion(self.radius)]
@@ -373,6 +377,10 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
         cmask = contact_flags(gaps, cfg.contact_on * scale, cfg.contact_off * scale, cfg.contact_min_frames)
     else:
         cmask = np.zeros((T, K), bool)
+    age = np.zeros((T, K))  # frames since the contact started (1 on its first frame)
+    for t in range(T):
+        age[t] = np.where(cmask[t], (age[t - 1] if t else 0.0) + 1.0, 0.0)
+    ramp = np.minimum(age / max(cfg.contact_ramp, 1), 1.0)
     frames = range(T) if progress is None else progress(range(T))
     out: list[FrameResult] = []
     kps, wpos, wquat, qpos = [], [], [], []
@@ -383,10 +391,10 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
         if q_prev is None:
             q_init = initial_guess(model, hand, human_keypoints21[0])
             r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_init, None, cfg.first_iterations,
-                                   [g if c else None for g, c in zip(groups, cmask[t], strict=True)])
+                                   [g if c else None for g, c in zip(groups, cmask[t], strict=True)], ramp[t])
         else:
             r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_prev, q_prev, cfg.iterations,
-                                   [g if c else None for g, c in zip(groups, cmask[t], strict=True)])
+                                   [g if c else None for g, c in zip(groups, cmask[t], strict=True)], ramp[t])
         out.append(r)
         q_prev = r.q
         model.forward(r.q)
