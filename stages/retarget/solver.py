@@ -58,9 +58,10 @@ class RetargetConfig:
     contact: bool = True                 # contact preservation on/off
     contact_weight: float = 100.0        # weight of (phi - target)^2 per contacting keypoint [cost/m^2]
     contact_target: float = 7.5e-4       # robot finger geom / object distance asked for [m]
-    contact_softmin: float = 2.5e-4      # length scale of the soft minimum over the finger's geom pairs [m]
+    contact_softmin: float = 1e-3        # length scale of the soft minimum over the finger's geom pairs [m]
     contact_on: float = 0.01             # human gap (keypoint-surface distance - finger radius) that
     contact_off: float = 0.015           # starts / ends a contact, x object scale [m] (hysteresis)
+    contact_tol: float = 2e-4            # improvements worth less than w * this^2 per contact count as converged [m]
     contact_ramp: int = 12               # a contact's weight ramps in linearly over this many frames (smooth onset)
     contact_min_frames: int = 6          # contact/no-contact runs shorter than this are merged away
     human_finger_radius: float = 0.008   # human finger radius at 1x (synth ground truth convention) [m]
@@ -284,6 +285,9 @@ class InteractionMeshRetargeter:
         boxes = [self.joint_limit, TrustRegion(self.radius)]
         if q_prev is not None:
             boxes.append(VelocityLimit(q_prev, self.vmax, self.dt))
+        # polytope distances are only piecewise smooth (face-face contacts), so the contact term's
+        # model is poor within ~0.1 mm: decreases below that scale count as converged
+        atol = cfg.atol + (float(np.sum(contact.sqrt_w ** 2)) * cfg.contact_tol ** 2 if contact is not None else 0.0)
         cost = self.cost(tasks, lin)
         status, it = ITERATION_LIMIT, 0
         pen = lin.contacts.max_penetration if lin.contacts is not None else 0.0
@@ -296,7 +300,7 @@ class InteractionMeshRetargeter:
             if dq is None:
                 status = QP_FAILED
                 break
-            if pen <= cfg.clearance and (qp.predicted_decrease(dq) <= cfg.ftol * cost + cfg.atol
+            if pen <= cfg.clearance and (qp.predicted_decrease(dq) <= cfg.ftol * cost + atol
                                          or np.all(np.abs(dq) <= cfg.xtol * self.radius)):
                 status = SOLVED  # even the linearised problem cannot improve (or only by a tiny step): converged
                 break
@@ -317,7 +321,7 @@ class InteractionMeshRetargeter:
                 continue
             radius = np.minimum(2.0 * radius, self.radius)
             q, lin, pen = q_try, lin_try, pen_try
-            improved = cost - new_cost > cfg.ftol * cost + cfg.atol
+            improved = cost - new_cost > cfg.ftol * cost + atol
             cost = new_cost
             if not improved and pen <= cfg.clearance:
                 status = SOLVED
@@ -377,9 +381,11 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
         cmask = contact_flags(gaps, cfg.contact_on * scale, cfg.contact_off * scale, cfg.contact_min_frames)
     else:
         cmask = np.zeros((T, K), bool)
-    age = np.zeros((T, K))  # frames since the contact started (1 on its first frame)
+    # frames since the contact started (1 on its first frame; a contact held from the first frame
+    # has no onset to smooth: full weight, so the first frame, solved from scratch, already holds it)
+    age = np.zeros((T, K))
     for t in range(T):
-        age[t] = np.where(cmask[t], (age[t - 1] if t else 0.0) + 1.0, 0.0)
+        age[t] = np.where(cmask[t], (age[t - 1] + 1.0) if t else float(cfg.contact_ramp), 0.0)
     ramp = np.minimum(age / max(cfg.contact_ramp, 1), 1.0)
     frames = range(T) if progress is None else progress(range(T))
     out: list[FrameResult] = []
