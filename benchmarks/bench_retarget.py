@@ -1,6 +1,6 @@
 """Retargeting benchmark: interaction-mesh frames/s on one core with every constraint active
 (joint limits, velocity bounds, trust region, non-penetration against object and table within
-0.1 m), and the time split (kinematics, distances, QP, Delaunay). Prints a table; writes
+0.1 m; contact term on), and the time split (kinematics, distances, QP, Delaunay). Prints a table; writes
 benchmarks/results/retarget.json.
 
     .venv/bin/python benchmarks/bench_retarget.py [--task scissors] [--hands leap,wuji] [--seconds 2] [--demo DEMO.mcap]
@@ -57,7 +57,7 @@ def slice_demo(demo, t0: float, t1: float):
                    object_joint=None if demo.object_joint is None else demo.object_joint[k])
 
 
-def bench_pair(task: str, hand: str, demo, seconds: float, qp_solver: str = "osqp") -> dict:
+def bench_pair(task: str, hand: str, demo, seconds: float, qp_solver: str = "osqp", methods=None, **cfg_kw) -> dict:
     from stages.common.models.scene import build_scene
     from stages.retarget.model import SceneModel
     from stages.retarget.pipeline import prepare_inputs, run_method
@@ -65,10 +65,10 @@ def bench_pair(task: str, hand: str, demo, seconds: float, qp_solver: str = "osq
 
     scene = build_scene(task, hand)
     model = SceneModel.from_scene(scene)
-    cfg = RetargetConfig(qp_solver=qp_solver)
+    cfg = RetargetConfig(qp_solver=qp_solver, **cfg_kw)
     inp = prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, cfg.rate_hz)
     rows = {}
-    methods = ("interaction-mesh", "ik", "ik-project") if qp_solver == "osqp" else ("interaction-mesh",)
+    methods = methods or (("interaction-mesh", "ik", "ik-project") if qp_solver == "osqp" else ("interaction-mesh",))
     for method in methods:
         c0, w0 = time.process_time(), time.perf_counter()
         res = run_method(method, model, scene.cfg, inp, cfg)
@@ -77,7 +77,12 @@ def bench_pair(task: str, hand: str, demo, seconds: float, qp_solver: str = "osq
         row = {"frames": T, "fps_wall": T / wall, "fps_cpu": T / cpu, "wall_s": wall, "cpu_s": cpu,
                "penetration_max_mm": 1e3 * float(res.penetration.max()),
                "laplacian_energy_mean": float(np.mean(res.energy)),
-               "iterations_mean": float(res.iterations.mean()), "flagged": int(res.flagged.sum())}
+               "iterations_mean": float(res.iterations.mean()), "flagged": int(res.flagged.sum()),
+               "object_distance_median_mm": 1e3 * float(np.median(res.object_distance))
+               if res.object_distance is not None else None}
+        if res.contact_mask is not None and res.contact_mask.any():
+            row["contact_distance_median_mm"] = 1e3 * float(np.median(res.contact_distance[res.contact_mask]))
+            row["contact_keypoint_frames"] = int(res.contact_mask.sum())
         if method == "interaction-mesh":
             tm = res.timers.as_dict()
             row["split_s"] = {k: tm[k] for k in ("kinematics", "distances", "qp", "delaunay")}
@@ -85,6 +90,7 @@ def bench_pair(task: str, hand: str, demo, seconds: float, qp_solver: str = "osq
             row["split_ms_per_frame"] = {k: 1e3 * v / T for k, v in row["split_s"].items()}
             model.forward(res.q[len(res.q) // 2])
             row["contact_pairs_mid_frame"] = int(len(model.contacts().phi))
+            row["eager_pairs_mid_frame"] = int(len(model.contacts(eager=cfg.eager_margin).phi))
             row["qp_solver"] = qp_solver
         rows[method] = row
     return rows
@@ -114,6 +120,12 @@ def main() -> None:
     for hand in args.hands.split(","):
         rows = bench_pair(args.task, hand, demo, args.seconds)
         rows["interaction-mesh (daqp)"] = bench_pair(args.task, hand, demo, args.seconds, "daqp")["interaction-mesh"]
+        rows["interaction-mesh (no contact term)"] = bench_pair(args.task, hand, demo, args.seconds,
+                                                                methods=("interaction-mesh",),
+                                                                contact=False)["interaction-mesh"]
+        rows["interaction-mesh (all pairs eager)"] = bench_pair(args.task, hand, demo, args.seconds,
+                                                                methods=("interaction-mesh",),
+                                                                eager_margin=None)["interaction-mesh"]
         results[hand] = rows
         im = rows["interaction-mesh"]
         ok = ok and im["fps_cpu"] >= TARGET_FPS
@@ -122,10 +134,12 @@ def main() -> None:
         for k, r in rows.items():
             print(f"{k:24s} {r['fps_cpu']:9.1f} {r['fps_wall']:9.1f} {r['penetration_max_mm']:11.3f} "
                   f"{r['laplacian_energy_mean']:10.3e} {r['iterations_mean']:6.2f}")
-        for k in ("interaction-mesh", "interaction-mesh (daqp)"):
+        for k in ("interaction-mesh", "interaction-mesh (daqp)", "interaction-mesh (no contact term)"):
             print(f"{k} time split [ms/frame]: "
                   + ", ".join(f"{n} {v:.2f}" for n, v in rows[k]["split_ms_per_frame"].items())
-                  + f"; contact pairs {rows[k]['contact_pairs_mid_frame']}")
+                  + f"; contact pairs {rows[k]['contact_pairs_mid_frame']} ({rows[k]['eager_pairs_mid_frame']} eager)"
+                  + (f"; contact distance median {rows[k]['contact_distance_median_mm']:.2f} mm"
+                     if "contact_distance_median_mm" in rows[k] else ""))
     print(f"target >= {TARGET_FPS:.0f} frames/s (CPU time, OSQP) on every hand: {'met' if ok else 'NOT met'}")
     out = {"benchmark": "retarget", "task": args.task, "seconds": args.seconds, "target_fps": TARGET_FPS,
            "target_met": bool(ok), "machine": {"platform": platform.platform(), "python": platform.python_version(),

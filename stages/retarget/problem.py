@@ -93,8 +93,12 @@ class ContactTask:
     def _rows(self, contacts: Contacts | None) -> list[np.ndarray]:
         if contacts is None or not len(contacts.phi):
             return [np.zeros(0, int)] * len(self.groups)
-        obj = contacts.kind == 0
-        return [np.nonzero(obj & np.isin(contacts.index[:, 0], g) & (contacts.phi < self.cap))[0] for g in self.groups]
+        if getattr(self, "_rows_of", None) is not contacts:  # cached per Contacts (residual, then jacobian)
+            obj = np.nonzero((contacts.kind == 0) & (contacts.phi < self.cap))[0]
+            h = contacts.index[obj, 0]
+            self._rows_cache = [obj[np.isin(h, g)] for g in self.groups]
+            self._rows_of = contacts
+        return self._rows_cache
 
     def softmin(self, contacts: Contacts | None) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
         """Per group the soft minimum -tau log(sum exp(-phi/tau) + exp(-cap/tau)) of its pairs'
