@@ -102,8 +102,8 @@ def test_resample_slerp_matches_analytic_rotation():
 
 def test_npz_header_is_plain_json(tmp_path):
     # a user can open the artifact with nothing but numpy and zipfile
-    from stages.common.artifacts import HEADER_KEY
     import schemas
+    from stages.common.artifacts import HEADER_KEY
 
     assert "demo" in schemas.available()
     p = tmp_path / "d.mcap"

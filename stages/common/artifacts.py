@@ -212,7 +212,7 @@ def write_mcap(path: str | Path, kind: str, channels: Mapping[str, Mapping[str, 
     schema = schemas.load(kind)
     header = make_header(kind, prov, meta)
     stacked = {topic: {k: np.asarray(v) for k, v in fields.items()} for topic, fields in channels.items()}
-    for topic, fields in stacked.items():
+    for fields in stacked.values():
         fields.setdefault("frame", np.arange(len(fields["t"]), dtype=np.int64))
     _validate_mcap(str(path), schema, header, stacked)
     with atomic_path(path, force) as tmp:

@@ -50,7 +50,7 @@ def check_fields(
         want = spec.get("shape", [])
         if arr.ndim != len(want):
             raise SchemaError(source, label, f"has shape {arr.shape}, expected {_fmt_shape(want)}")
-        for axis, (have, w) in enumerate(zip(arr.shape, want)):
+        for axis, (have, w) in enumerate(zip(arr.shape, want, strict=True)):
             if isinstance(w, int):
                 if have != w:
                     raise SchemaError(source, label, f"has shape {arr.shape}, expected {_fmt_shape(want)}")
