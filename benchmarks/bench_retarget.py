@@ -88,6 +88,8 @@ def bench_pair(task: str, hand: str, demo, seconds: float, qp_solver: str = "osq
             row["split_s"] = {k: tm[k] for k in ("kinematics", "distances", "qp", "delaunay")}
             row["split_s"]["other"] = tm["total"] - sum(row["split_s"].values())
             row["split_ms_per_frame"] = {k: 1e3 * v / T for k, v in row["split_s"].items()}
+            row["rejected_steps_per_frame"] = tm["rejected"] / T
+            row["lazy_resolves_per_frame"] = tm["lazy_resolves"] / T
             model.forward(res.q[len(res.q) // 2])
             row["contact_pairs_mid_frame"] = int(len(model.contacts().phi))
             row["eager_pairs_mid_frame"] = int(len(model.contacts(eager=cfg.eager_margin).phi))

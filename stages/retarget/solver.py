@@ -90,6 +90,8 @@ class Timers:
     qp: float = 0.0
     delaunay: float = 0.0
     total: float = 0.0
+    rejected: int = 0          # SQP steps rejected (cost rose or deeper penetration)
+    lazy_resolves: int = 0     # QPs solved again with lazily generated rows
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -234,6 +236,7 @@ class InteractionMeshRetargeter:
                 contacts = contacts.extend(extra)
             if not np.any(extra.phi + extra.jac @ dq < cfg.clearance - 1e-6):
                 return qp, dq
+            self.timers.lazy_resolves += 1
         return qp, dq
 
     def object_distance(self, lin: Linearization) -> float:
@@ -311,6 +314,7 @@ class InteractionMeshRetargeter:
             deeper = pen_try > max(pen, cfg.accept_penetration)
             worse = new_cost > cost and not (pen > cfg.clearance and pen_try < pen)
             if deeper or worse:
+                self.timers.rejected += 1
                 # the linearisation was too optimistic (constraints or cost): shrink the trust
                 # region and retry from the same iterate
                 radius = 0.25 * radius
