@@ -9,10 +9,8 @@ Without --demo the synthetic ground-truth demo of `stages.synth.tasks` is used, 
 grasp on (the contact-rich part: grasp, lift and use).
 """
 
-import os
-
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS"):
-    os.environ[_v] = "1"
+# ruff: noqa: I001  (one_core must be imported before numpy: it sets one BLAS thread)
+from one_core import pin_one_core
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -31,14 +29,6 @@ sys.path.insert(0, str(ROOT))
 RESULTS = ROOT / "benchmarks" / "results"
 TARGET_FPS = 100.0
 
-
-def pin_one_core() -> int | None:
-    try:
-        core = sorted(os.sched_getaffinity(0))[0]
-        os.sched_setaffinity(0, {core})
-        return core
-    except (AttributeError, OSError):
-        return None
 
 
 def synthetic_demo(task: str):

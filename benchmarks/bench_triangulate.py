@@ -4,11 +4,10 @@ pixel noise. Prints a table; writes benchmarks/results/triangulate.json and tria
     .venv/bin/python benchmarks/bench_triangulate.py [--quick]
 """
 
-import os
+# ruff: noqa: I001  (one_core must be imported before numpy: it sets one BLAS thread)
+from one_core import pin_one_core
 
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS"):
-    os.environ[_v] = "1"
-
+import os  # noqa: E402
 import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
@@ -29,14 +28,6 @@ RESULTS = ROOT / "benchmarks" / "results"
 SIGMAS = (0.5, 1.0, 2.0, 4.0, 8.0)
 TARGET_FPS = 2000.0
 
-
-def pin_one_core() -> int | None:
-    try:
-        core = sorted(os.sched_getaffinity(0))[0]
-        os.sched_setaffinity(0, {core})
-        return core
-    except (AttributeError, OSError):
-        return None
 
 
 def throughput(cal, cams, frames: int, repeats: int, **noise) -> dict:
