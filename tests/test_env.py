@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from stages.common.errors import InputError
 from stages.env import curriculum, observation, randomize, reward
 from stages.env.config import default_config, load_config
 
@@ -349,7 +350,10 @@ def test_config_overrides(tmp_path):
     c = load_config("screwdriver", "leap", p)
     assert c.curriculum.time_scale == 0.2 and c.action.alpha_finger == 0.1 and c.task == "screwdriver"
     p.write_text("curriculum:\n  no_such_key: 1\n")
-    with pytest.raises(KeyError, match="no_such_key"):
+    with pytest.raises(InputError, match=r"o\.yaml.*curriculum\.no_such_key.*no such key"):
+        load_config("screwdriver", "leap", p)
+    p.write_text("curriculum: [1, 2\n")
+    with pytest.raises(InputError, match="not valid YAML"):
         load_config("screwdriver", "leap", p)
 
 

@@ -110,8 +110,17 @@ def load_config(task: str, hand: str, path: str | Path | None = None) -> ConfigD
     if p.exists():
         import yaml  # only when overrides exist (the GPU image may lack pyyaml)
 
-        over = yaml.safe_load(p.read_text()) or {}
-        c = apply_overrides(c, over)
+        from stages.common.errors import InputError
+
+        try:
+            over = yaml.safe_load(p.read_text()) or {}
+            if not isinstance(over, dict):
+                raise InputError(p, None, "expected a mapping of config keys to override")
+            c = apply_overrides(c, over)
+        except yaml.YAMLError as e:
+            raise InputError(p, None, f"is not valid YAML ({str(e).splitlines()[0]})") from None
+        except KeyError as e:
+            raise InputError(p, None, str(e.args[0])) from None
     return c
 
 
@@ -129,3 +138,14 @@ def apply_overrides(c: ConfigDict, over: dict) -> ConfigDict:
 
     rec(c, over, "")
     return c
+
+
+if __name__ == "__main__":  # python -m stages.env.config TASK HAND [OVERRIDES.yaml]: the resolved config
+    import sys
+
+    import yaml
+
+    if len(sys.argv) not in (3, 4):
+        sys.exit("usage: python -m stages.env.config TASK HAND [OVERRIDES.yaml]")
+    resolved = load_config(sys.argv[1], sys.argv[2], sys.argv[3] if len(sys.argv) == 4 else None)
+    print(yaml.safe_dump(resolved.to_dict(), sort_keys=False, default_flow_style=None), end="")
