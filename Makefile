@@ -26,7 +26,7 @@ ALL_TARGETS := $(if $(call have,synth),$(RUN)/capture/capture.json) \
 SRC = $(shell find stages schemas assets -type f \( -name '*.py' -o -name '*.json' -o -name '*.yaml' -o -name '*.xml' \) 2>/dev/null)
 stage_src = $(wildcard stages/$(1)/*.py) $(wildcard stages/common/*.py stages/common/*/*.py)
 
-.PHONY: all setup test test-fast bench bench-gpu clean help
+.PHONY: all setup test test-fast lint bench bench-gpu clean help
 all: $(ALL_TARGETS)
 	@echo "built $(RUN): $(notdir $(ALL_TARGETS))"
 
@@ -34,6 +34,7 @@ help:
 	@echo "make setup                          create $(VENV) and install regrind with its test and wuji extras"
 	@echo "make all TASK=scissors HAND=leap    run every stage that exists for one task-hand pair"
 	@echo "make test                           the test suite"
+	@echo "make lint                           ruff"
 	@echo "make bench                          CPU benchmarks (tables + JSON in benchmarks/results/)"
 	@echo "make render TASK=scissors HAND=leap runs/<task>-<hand>/reference.mp4 + .png (RENDER_OPTS=\"--track\")"
 	@echo "make bench-gpu                      MJX physics and env throughput (on a GPU machine)"
@@ -71,6 +72,9 @@ $(RUN)/reference.mp4: $(RUN)/reference.npz $(call stage_src,render)
 
 test:
 	$(BIN)/python -m pytest -n 2 --dist loadfile -q
+
+lint:
+	$(BIN)/ruff check .
 
 test-fast:
 	$(BIN)/python -m pytest -q -m "not slow and not mjx"
