@@ -110,3 +110,34 @@ def test_npz_header_is_plain_json(tmp_path):
     write_demo(p, _demo(), provenance("test"))
     assert not zipfile.is_zipfile(p)
     assert HEADER_KEY == "__header__"
+
+
+def test_wrong_container_folder_and_output_checks(tmp_path):
+    """A reference NPZ given where a demo MCAP is expected names both kinds; a folder is not a file;
+    an output folder or a wrong suffix is refused before any work, even with force."""
+    import os
+
+    from stages.common.artifacts import check_output, read_npz
+
+    d = write_demo(tmp_path / "d.mcap", _demo(), provenance("test"))
+    c = write_json(tmp_path / "c.json", "capture", {"calibration": "c.json", "detections": {}, "mocap": "m.csv",
+                                                    "camera_rate_hz": 30}, provenance("test"), {"task": "scissors"})
+    with pytest.raises(SchemaError, match=r"is a 'demo' artifact \(MCAP\); expected a 'reference' artifact \(NPZ\)"):
+        read_npz(d, "reference")
+    with pytest.raises(SchemaError, match=r"is a 'capture' artifact \(JSON\); expected a 'demo' artifact \(MCAP\)"):
+        read_demo(c)
+    (tmp_path / "dir.mcap").mkdir()
+    with pytest.raises(InputError, match="is a folder; expected a file"):
+        read_demo(tmp_path / "dir.mcap")
+    with pytest.raises(InputError, match="is a folder; expected a file path"):
+        write_demo(tmp_path / "dir.mcap", _demo(), provenance("test"), force=True)
+    with pytest.raises(InputError, match=r"output must end in \.npz"):
+        check_output(tmp_path / "r.mcap", True, ".npz")
+    check_output(tmp_path / "new" / "r.npz", False, ".npz")
+    # new files get the umask's mode, not mkstemp's 0600
+    mask = os.umask(0o022)
+    try:
+        q = write_demo(tmp_path / "sub" / "e.mcap", _demo(), provenance("test"))
+    finally:
+        os.umask(mask)
+    assert (q.stat().st_mode & 0o777) == 0o644

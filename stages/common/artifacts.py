@@ -119,24 +119,40 @@ class Artifact:
 def atomic_path(path: str | Path, force: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it into place if the block succeeds."""
     path = Path(path)
-    if path.exists() and not force:
-        raise OutputExistsError(f"{path}: exists; pass --force to overwrite")
+    check_output(path, force)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        if tmp_path.exists():
+            _umask_mode(tmp_path)
         os.replace(tmp_path, path)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
 
 
-def check_output(path: str | Path, force: bool) -> None:
-    """Fail early (before any work) when an output exists and --force is not given."""
-    if Path(path).exists() and not force:
+def check_output(path: str | Path, force: bool, suffix: str | Sequence[str] | None = None) -> None:
+    """Fail early (before any work) when an output exists and --force is not given, when it is
+    an existing folder, or (given ``suffix``, e.g. ".npz") when its name does not end so."""
+    path = Path(path)
+    if suffix is not None:
+        allowed = (suffix,) if isinstance(suffix, str) else tuple(suffix)
+        if path.suffix.lower() not in allowed:
+            raise InputError(path, None, f"output must end in {' or '.join(allowed)}")
+    if path.is_dir():
+        raise InputError(path, None, "is a folder; expected a file path for the output")
+    if path.exists() and not force:
         raise OutputExistsError(f"{path}: exists; pass --force to overwrite")
+
+
+def _umask_mode(path: Path) -> None:
+    """Give a temporary file (mkstemp: 0600) the mode a new file gets here (0666 less the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, 0o666 & ~mask)
 
 
 # --------------------------------------------------------------------------------------------
@@ -165,7 +181,7 @@ def write_npz(path: str | Path, kind: str, arrays: Mapping[str, Any], prov: dict
 
 def read_npz(path: str | Path, kind: str | None = None) -> Artifact:
     path = Path(path)
-    _exists(path)
+    _exists(path, "NPZ", kind)
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
@@ -244,7 +260,7 @@ def read_mcap(path: str | Path, kind: str | None = None) -> Artifact:
     from mcap.reader import make_reader
 
     path = Path(path)
-    _exists(path)
+    _exists(path, "MCAP", kind)
     try:
         with open(path, "rb") as f:
             reader = make_reader(f)
@@ -325,10 +341,10 @@ def write_json(path: str | Path, kind: str, data: Any, prov: dict, meta: Mapping
 
 def read_json(path: str | Path, kind: str | None = None) -> Artifact:
     path = Path(path)
-    _exists(path)
+    _exists(path, "JSON", kind)
     try:
         doc = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise InputError(path, None, f"is not valid JSON ({e})") from None
     if not isinstance(doc, dict) or "schema" not in doc:
         raise SchemaError(path, "schema", "is missing: not a regrind artifact")
@@ -370,9 +386,52 @@ def read_artifact(path: str | Path, kind: str | None = None) -> Artifact:
     raise InputError(path, None, "unknown artifact type; expected .npz, .mcap, .json or a capture folder")
 
 
-def _exists(path: Path) -> None:
+def _exists(path: Path, container: str | None = None, kind: str | None = None) -> None:
+    """The input is an existing file of ``container`` ("NPZ", "MCAP", "JSON"), judged by its first bytes."""
     if not path.exists():
         raise InputError(path, None, "does not exist")
+    want = f"a '{kind}' artifact" if kind else "a regrind artifact"
+    if path.is_dir():
+        raise InputError(path, None, f"is a folder; expected a file ({want}" + (f", {container})" if container else ")"))
+    if container is None:
+        return
+    found = _container_of(path)
+    if found is not None and found != container:
+        what = _kind_of(path, found)
+        what = f"a '{what}' artifact ({found})" if what else f"an {found} file"
+        raise SchemaError(path, None, f"is {what}; expected {want} ({container})")
+
+
+_MAGIC = {b"PK\x03\x04": "NPZ", b"\x89MCAP": "MCAP"}
+
+
+def _container_of(path: Path) -> str | None:
+    with open(path, "rb") as f:
+        head = f.read(8)
+    for magic, name in _MAGIC.items():
+        if head.startswith(magic):
+            return name
+    return "JSON" if head.lstrip()[:1] in (b"{", b"[") else None
+
+
+def _kind_of(path: Path, container: str) -> str | None:
+    """The schema name in a file's header, or None when it has none or cannot be read."""
+    try:
+        if container == "NPZ":
+            with np.load(path, allow_pickle=False) as z:
+                return parse_npz_header(path, z[HEADER_KEY])["schema"]["name"]
+        if container == "JSON":
+            return json.loads(path.read_text())["schema"]["name"]
+        if container == "MCAP":
+            from mcap.reader import make_reader
+
+            with open(path, "rb") as f:
+                for rec in make_reader(f).iter_metadata():
+                    if rec.name == MCAP_HEADER_RECORD:
+                        return json.loads(rec.metadata["json"])["schema"]["name"]
+    except Exception:  # noqa: BLE001 - only used to word an error message
+        return None
+    return None
 
 
 def _schema_for(path: Path, header: dict, kind: str | None) -> dict:
