@@ -367,3 +367,32 @@ def test_lazy_non_penetration_rows_give_the_full_qp_solution(skeleton):
     assert np.abs(lazy.q - full.q).max() < 1e-4
     assert np.abs(lazy.penetration - full.penetration).max() < 1e-5
     assert np.allclose(lazy.object_distance, full.object_distance, atol=1e-5)
+
+
+def test_cli_bad_arguments_one_line_before_any_work(tmp_path):
+    """A missing demo, a folder, --frames 0, an unloadable --scene or a wrong --out suffix: one
+    'error:' line, exit 2, nothing written (checked before the scene is built or any frame solved)."""
+    from click.testing import CliRunner
+
+    from stages.common.artifacts import provenance
+    from stages.common.demo import write_demo
+    from stages.retarget.cli import main
+
+    demo = write_demo(tmp_path / "d.mcap", _demo(T=4), provenance("test"))
+    (tmp_path / "bad.xml").write_text("<mujoco><worldbody>\n<body>\n")
+    (tmp_path / "dir.mcap").mkdir()
+    out = tmp_path / "r.npz"
+    base = ["run", "--task", "scissors", "--hand", "leap", "--out", str(out)]
+    cases = [([str(tmp_path / "nope.mcap")], "does not exist"),
+             ([str(tmp_path / "dir.mcap")], "is a folder"),
+             ([str(demo), "--frames", "0"], "field '--frames': must be >= 1"),
+             ([str(demo), "--scene", str(tmp_path / "none.xml")], "field '--scene'"),
+             ([str(demo), "--scene", str(tmp_path / "bad.xml"), "--frames", "2"], "does not load in MuJoCo")]
+    for extra, match in cases:
+        r = CliRunner().invoke(main, base[:1] + extra + base[1:])
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert r.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and match in lines[0], r.output
+    r = CliRunner().invoke(main, ["run", str(demo), "--task", "scissors", "--hand", "leap", "--out",
+                                  str(tmp_path / "r.mcap")])
+    assert r.exit_code == 2 and "output must end in .npz" in r.stderr
+    assert not out.exists() and not (tmp_path / "r.mcap").exists()

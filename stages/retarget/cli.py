@@ -33,7 +33,8 @@ def load_scene_model(task: str, hand_name: str, scene_path: str | None):
         try:
             m = mujoco.MjModel.from_xml_path(str(scene_path))
         except Exception as e:  # noqa: BLE001
-            raise InputError(scene_path, "scene", f"does not load in MuJoCo: {e}") from None
+            msg = " ".join(str(e).split())  # MuJoCo's parser errors span several lines
+            raise InputError(scene_path, "scene", f"does not load in MuJoCo: {msg}") from None
         obj = load_object(task, scale)
         sha = sha256_of(scene_path)
         return SceneModel(m, hand, xml=str(scene_path)), hand, obj, sha
@@ -80,13 +81,13 @@ def main():
 
 
 @main.command("run")
-@click.argument("demo", type=click.Path(exists=True, dir_okay=False))
+@click.argument("demo", type=click.Path())
 @click.option("--task", required=True, type=click.Choice(["scissors", "screwdriver"]))
 @click.option("--hand", "hand_name", required=True, help="Hand name (leap, wuji) or a path to a hand.yaml.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="reference.npz to write.")
 @click.option("--method", type=click.Choice(METHODS), default="interaction-mesh", show_default=True)
 @click.option("--frames", type=int, default=None, help="Only the first N frames at 120 Hz (quick runs).")
-@click.option("--scene", "scene_path", type=click.Path(exists=True, dir_okay=False), default=None,
+@click.option("--scene", "scene_path", type=click.Path(), default=None,
               help="Scene MJCF (default: built from the task and hand).")
 @click.option("--strict", is_flag=True, help="Exit 1 when any frame is flagged.")
 @click.option("--qp-solver", type=click.Choice(["osqp", "daqp"]), default="osqp", show_default=True,
@@ -99,7 +100,11 @@ def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_s
 
     from .solver import RetargetConfig
 
-    check_output(out, force)
+    check_output(out, force, ".npz")
+    if frames is not None and frames < 1:
+        raise InputError(None, "--frames", f"must be >= 1, got {frames}")
+    if scene_path is not None and not Path(scene_path).is_file():
+        raise InputError(scene_path, "--scene", "does not exist or is not a file (a scene MJCF .xml)")
     arrays, meta, res, cfgd = retarget_demo(demo, task, hand_name, method, frames, scene_path,
                                             cfg=RetargetConfig(qp_solver=qp_solver))
     config = {"task": task, "hand": hand_name, "method": method, "frames": frames, **cfgd}
@@ -117,7 +122,7 @@ def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_s
 
 
 @main.command("compare")
-@click.argument("refs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
+@click.argument("refs", nargs=-1, required=True, type=click.Path())
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None, help="Folder for compare.png.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON.")
 @run_cli
@@ -141,7 +146,7 @@ def compare_cmd(refs, out_dir, as_json):
 
 
 @main.command("plot")
-@click.argument("ref", type=click.Path(exists=True, dir_okay=False))
+@click.argument("ref", type=click.Path())
 @click.option("--frame", type=int, default=0, show_default=True, help="Frame whose interaction mesh is drawn.")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False))
 @run_cli
