@@ -265,3 +265,14 @@ def test_on_a_synth_capture(tmp_path):
     e = np.linalg.norm(d.hand_keypoints - gt.hand_keypoints, axis=-1) * 1e3
     assert np.isfinite(e).mean() > 0.98
     assert np.nanmedian(e) <= 3.0 and np.nanpercentile(e, 95) <= 8.0
+
+
+def test_cli_output_suffixes_checked_before_reading(tmp_path):
+    """--out must be .mcap and --report .json; refused in one line before the demo is even read."""
+    src = tmp_path / "missing.mcap"
+    for args, match in ((["--out", str(tmp_path / "x.npz")], "output must end in .mcap"),
+                        (["--out", str(tmp_path / "x.mcap"), "--report", str(tmp_path / "r.txt")], "output must end in .json")):
+        r = CliRunner().invoke(main, [str(src)] + args)
+        lines = [ln for ln in r.output.splitlines() if ln.strip()]
+        assert r.exit_code == 2 and len(lines) == 1 and match in lines[0], r.output
+    assert list(tmp_path.iterdir()) == []

@@ -48,8 +48,10 @@ def main(demo, out, report_path, plot, max_gap, smooth, smooth_window, oneeuro_m
          inlier_px, min_confidence, robust, temporal_check, seed, force):
     report_path = report_path or out.with_name(f"{out.stem}_report.json")
     plot_path = report_path.with_suffix(".png")
-    for p in (out, report_path) + ((plot_path,) if plot else ()):
-        check_output(p, force)
+    check_output(out, force, ".mcap")
+    check_output(report_path, force, ".json")
+    if plot:
+        check_output(plot_path, force, ".png")
     config = TriangulationConfig(
         inlier_px=inlier_px, min_confidence=min_confidence, robust=robust, max_gap=max_gap, smooth=smooth,
         smooth_window=smooth_window, oneeuro_min_cutoff=oneeuro_min_cutoff, oneeuro_beta=oneeuro_beta,
