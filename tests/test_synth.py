@@ -386,3 +386,8 @@ def test_cli_refuses_bad_input_before_any_work(tmp_path):
     assert not (tmp_path / "new").exists()
     r = CliRunner().invoke(main, ["--task", "hammer", "--out", str(tmp_path / "new")])
     assert r.exit_code != 0 and not (tmp_path / "new").exists()
+    # --force never replaces a file (e.g. a demo.mcap given by mistake) with a capture folder
+    (tmp_path / "demo.mcap").write_bytes(b"keep")
+    r = CliRunner().invoke(main, ["--task", "scissors", "--out", str(tmp_path / "demo.mcap"), "--force"])
+    assert r.exit_code == 2 and "is a file; expected a folder" in r.output and len(r.output.strip().splitlines()) == 1
+    assert (tmp_path / "demo.mcap").read_bytes() == b"keep"

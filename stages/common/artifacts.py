@@ -134,15 +134,19 @@ def atomic_path(path: str | Path, force: bool = False) -> Iterator[Path]:
             tmp_path.unlink()
 
 
-def check_output(path: str | Path, force: bool, suffix: str | Sequence[str] | None = None) -> None:
-    """Fail early (before any work) when an output exists and --force is not given, when it is
-    an existing folder, or (given ``suffix``, e.g. ".npz") when its name does not end so."""
+def check_output(path: str | Path, force: bool, suffix: str | Sequence[str] | None = None,
+                 folder: bool = False) -> None:
+    """Fail early (before any work) when an output exists and --force is not given, when it
+    exists as the wrong thing (a folder for a file output; a file for a ``folder`` output, which
+    --force must not replace either), or (given ``suffix``, e.g. ".npz") when its name does not end so."""
     path = Path(path)
     if suffix is not None:
         allowed = (suffix,) if isinstance(suffix, str) else tuple(suffix)
         if path.suffix.lower() not in allowed:
             raise InputError(path, None, f"output must end in {' or '.join(allowed)}")
-    if path.is_dir():
+    if folder and path.exists() and not path.is_dir():
+        raise InputError(path, None, "is a file; expected a folder path for the output")
+    if not folder and path.is_dir():
         raise InputError(path, None, "is a folder; expected a file path for the output")
     if path.exists() and not force:
         raise OutputExistsError(f"{path}: exists; pass --force to overwrite")

@@ -259,7 +259,7 @@ def render_capture(motion: Motion, out: str | Path, seed: int = 0, noise: NoiseM
     noise = noise or NoiseModel()
     noise.check()
     out = Path(out)
-    check_output(out, force)
+    check_output(out, force, folder=True)
     calibration = calibration or make_rig(n=4, distance=0.8, image_size=(1280, 720))
     cameras = cameras_from_calibration(calibration)
     # one stream per noise source; the task is mixed in so the two tasks' noise differs
