@@ -186,3 +186,20 @@ def test_cli_writes_samples_and_plot_deterministically(tmp_path, leap_scene):
     # refuses to overwrite without --force
     r = runner.invoke(main, [str(ref), "--out", str(tmp_path / "a.npz")])
     assert r.exit_code == 2 and "exists" in r.output
+
+
+def test_cli_bad_scene_and_suffix_one_line(tmp_path, leap_scene):
+    from click.testing import CliRunner
+
+    from stages.augment.cli import main
+
+    ref = tmp_path / "reference.npz"
+    _write_reference(ref, leap_scene)
+    (tmp_path / "bad.xml").write_text("<mujoco><worldbody>\n<body>\n")
+    for args, match in ((["--scene", str(tmp_path / "bad.xml")], "does not load in MuJoCo"),
+                        (["--scene", str(tmp_path / "none.xml")], "does not exist"),
+                        (["--out", str(tmp_path / "a.mcap")], "output must end in .npz")):
+        r = CliRunner().invoke(main, [str(ref), "--out", str(tmp_path / "a.npz")] + args)
+        lines = [ln for ln in r.output.splitlines() if ln.strip()]
+        assert r.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and match in lines[0], r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.xml", "reference.npz"]

@@ -16,10 +16,13 @@ def _scene_model(reference: Path, meta: dict, scene: Path | None):
     import mujoco
 
     path = scene if scene is not None else reference.parent / "scene.xml"
-    if path.exists():
-        return mujoco.MjModel.from_xml_path(str(path)), path
+    if path.is_file():
+        try:
+            return mujoco.MjModel.from_xml_path(str(path)), path
+        except Exception as e:  # noqa: BLE001 - MuJoCo raises ValueError with a multi-line message
+            raise InputError(path, "scene", f"does not load in MuJoCo: {' '.join(str(e).split())}") from None
     if scene is not None:
-        raise InputError(scene, None, "does not exist")
+        raise InputError(scene, None, "does not exist or is not a file (a scene MJCF .xml)")
     from stages.common.models.scene import build_scene
 
     return build_scene(meta["task"], meta["hand"], visual=False).mj_model(), None
@@ -44,7 +47,7 @@ def main(reference: Path, out: Path, num: int, scene: Path | None, max_dxy: floa
 
     from .augment import augment_reference, plot_augmented
 
-    check_output(out, force)
+    check_output(out, force, ".npz")
     if num < 1:
         raise InputError(None, "--num", f"is {num}; expected >= 1")
     art = read_npz(reference, "reference")
