@@ -1,6 +1,7 @@
 """Bad input fails with one clear line (file, field, expectation), a non-zero exit, and writes nothing."""
 
 import json
+import zipfile
 
 import h5py
 import numpy as np
@@ -276,3 +277,17 @@ def test_mocap_rigid_body_not_in_the_export(tmp_path, cap):
     doc["data"]["mocap_rigid_body"] = "screwdriver"
     (cap / "capture.json").write_text(json.dumps(doc))
     fails(tmp_path, ["capture", cap], "mocap.csv", "Name", "no rigid body 'screwdriver'", "['scissors']")
+
+
+def test_folders_and_wrong_kinds_given_as_input_files(tmp_path):
+    """A folder, a non-HDF5 file or a reference NPZ where a source file / demo is expected: one line each."""
+    (tmp_path / "seq").mkdir()
+    fails(tmp_path, ["hdf5", tmp_path / "seq"], "seq", "is a folder; expected an HDF5 file")
+    fails(tmp_path, ["arctic", tmp_path / "seq"], "seq", "is a folder; expected an ARCTIC")
+    fails(tmp_path, ["demo", tmp_path / "seq"], "seq", "is a folder; expected a file")
+    (tmp_path / "x.h5").write_bytes(b"not hdf5 at all")
+    fails(tmp_path, ["hdf5", tmp_path / "x.h5"], "x.h5", "is not a readable HDF5 file")
+    ref = tmp_path / "reference.npz"
+    with zipfile.ZipFile(ref, "w") as zf:
+        zf.writestr("__header__.npy", b"")
+    fails(tmp_path, ["demo", ref], "reference.npz", "expected a 'demo' artifact (MCAP)")

@@ -49,6 +49,8 @@ def load_arctic_fields(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.exists():
         raise InputError(path, None, "does not exist")
+    if path.is_dir():
+        raise InputError(path, None, "is a folder; expected an ARCTIC .npy sequence or a flat .npz")
     try:
         raw = np.load(path, allow_pickle=True)
     except Exception as e:

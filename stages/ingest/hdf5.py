@@ -58,12 +58,14 @@ def load_hdf5(path: str | Path, source_rate: float = 30.0, group: str | None = N
     path = Path(path)
     if not path.exists():
         raise InputError(path, None, "does not exist")
+    if path.is_dir():
+        raise InputError(path, None, "is a folder; expected an HDF5 file")
     if joint_order not in ("mano", "openpose"):
         raise InputError(path, "joint_order", f"must be 'mano' or 'openpose', got {joint_order!r}")
     try:
         f = h5py.File(path, "r")
     except OSError as e:
-        raise InputError(path, None, f"is not a readable HDF5 file ({e})") from None
+        raise InputError(path, None, f"is not a readable HDF5 file ({' '.join(str(e).split())})") from None
     with f:
         root = f
         if group:
