@@ -203,3 +203,8 @@ def test_cli_bad_scene_and_suffix_one_line(tmp_path, leap_scene):
         lines = [ln for ln in r.output.splitlines() if ln.strip()]
         assert r.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and match in lines[0], r.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.xml", "reference.npz"]
+    # the plot beside the output is not overwritten without --force either (refused before any work)
+    (tmp_path / "a.png").write_bytes(b"keep")
+    r = CliRunner().invoke(main, [str(ref), "--out", str(tmp_path / "a.npz")])
+    assert r.exit_code == 2 and "a.png: exists" in r.output and not (tmp_path / "a.npz").exists()
+    assert (tmp_path / "a.png").read_bytes() == b"keep"

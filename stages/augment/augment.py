@@ -89,6 +89,6 @@ def plot_augmented(res: dict, arrays: dict, meta: dict, path: str | Path) -> Pat
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=100, format="png")
     plt.close(fig)
     return path

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from stages.common.artifacts import check_output, provenance, read_npz, write_npz
+from stages.common.artifacts import atomic_path, check_output, provenance, read_npz, write_npz
 from stages.common.cli import force_option, run_cli, seed_option
 from stages.common.errors import InputError
 
@@ -48,6 +48,8 @@ def main(reference: Path, out: Path, num: int, scene: Path | None, max_dxy: floa
     from .augment import augment_reference, plot_augmented
 
     check_output(out, force, ".npz")
+    png = out.with_suffix(".png")
+    check_output(png, force)
     if num < 1:
         raise InputError(None, "--num", f"is {num}; expected >= 1")
     art = read_npz(reference, "reference")
@@ -58,12 +60,12 @@ def main(reference: Path, out: Path, num: int, scene: Path | None, max_dxy: floa
         raise InputError(reference, "qpos", f"has {art.data['qpos'].shape[1]} columns; the scene has nq = {m.nq}")
     res = augment_reference(art.data, meta, layout.chain, layout.object_qadr, num, seed, max_dxy,
                             float(np.deg2rad(max_dpsi)))
-    png = out.with_suffix(".png")
     out_meta = {"task": meta["task"], "hand": meta["hand"], "num_samples": num, "seed": seed, "max_dxy": max_dxy,
                 "max_dpsi": float(np.deg2rad(max_dpsi)), "pickup_index": int(meta["pickup_index"]),
                 "use_index": int(meta["use_index"]), "rate_hz": float(meta["rate_hz"]), "plot": png.name}
     inputs = [reference] + ([scene_path] if scene_path is not None else [])
     prov = provenance("augment", {"num": num, "max_dxy": max_dxy, "max_dpsi_deg": max_dpsi}, inputs, seed)
     write_npz(out, "augment", res, prov, out_meta, force=force)
-    plot_augmented(res, art.data, meta, png)
+    with atomic_path(png, force=True) as tmp:  # (refused above unless --force)
+        plot_augmented(res, art.data, meta, tmp)
     click.echo(f"wrote {out} ({num} samples) and {png}")
