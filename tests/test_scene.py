@@ -303,3 +303,13 @@ def test_regrind_scene_cli(tmp_path):
     text = (tmp_path / "p.xml").read_text()
     assert "file=" not in text
     assert mujoco.MjModel.from_xml_string(text).nq == scene("scissors", "wuji").nq
+
+
+def test_cli_help_keeps_the_example_lines():
+    from click.testing import CliRunner
+
+    from stages.scene.cli import main
+
+    h = CliRunner().invoke(main, ["--help"]).output
+    lines = [ln.strip() for ln in h.splitlines()]  # one example per line, not re-wrapped
+    assert "regrind-scene --task scissors --hand leap --out runs/scissors-leap/scene.xml --force" in lines

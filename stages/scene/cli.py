@@ -1,5 +1,6 @@
 """regrind-scene: build the task-hand scene and write it as one MJCF file.
 
+\b
     regrind-scene --task scissors --hand leap --out runs/scissors-leap/scene.xml --force
     regrind-scene --all --out-dir runs --force               # all four pairs: runs/<task>-<hand>/scene.xml
     regrind-scene --all --out-dir runs --no-visual --force   # physics only (no mesh files needed to load)
@@ -23,7 +24,7 @@ def write_scene(task: str, hand: str, out: Path, force: bool = False, visual: bo
     from stages.common.artifacts import check_output
     from stages.common.models.scene import build_scene
 
-    check_output(out, force)
+    check_output(out, force, ".xml")
     scene = build_scene(task, hand, visual=visual)
     return scene.write(out, force=force)
 
