@@ -267,3 +267,13 @@ def test_wuji_vendor_meshes_render(gl):
     # the visual scene with its collision geoms drawn too covers at least the meshes' pixels
     both = _hand_mask(full, collision=True)
     assert (both & meshes).sum() >= 0.9 * meshes.sum()
+
+
+def test_cli_help_keeps_the_example_lines():
+    from click.testing import CliRunner
+
+    from stages.render.cli import main
+
+    h = CliRunner().invoke(main, ["--help"]).output
+    lines = [ln.strip() for ln in h.splitlines()]  # one example per line, not re-wrapped
+    assert "regrind-render reference.npz --out ref.gif --width 320 --height 240 --stride 8 --no-markers" in lines

@@ -1,5 +1,6 @@
 """regrind-render: look at a retargeted reference in its scene (offscreen MuJoCo, no display needed).
 
+\b
     regrind-render runs/scissors-leap/reference.npz --out runs/scissors-leap/reference.mp4 --force
     regrind-render reference.npz --out ref.gif --width 320 --height 240 --stride 8 --no-markers
     regrind-render reference.npz --out ref.mp4 --track --azimuth 90 --elevation -20 --distance 0.6
