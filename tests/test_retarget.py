@@ -396,3 +396,14 @@ def test_cli_bad_arguments_one_line_before_any_work(tmp_path):
                                   str(tmp_path / "r.mcap")])
     assert r.exit_code == 2 and "output must end in .npz" in r.stderr
     assert not out.exists() and not (tmp_path / "r.mcap").exists()
+
+
+def test_cli_help_describes_inputs_outputs_and_units():
+    from click.testing import CliRunner
+
+    from stages.retarget.cli import main
+
+    h = CliRunner().invoke(main, ["run", "--help"]).output
+    for s in ("demo MCAP", "120 Hz", "[rad]", "[m]", "solve_time", "--task", "must match the demo", "ik-project baselines"):
+        assert s in " ".join(h.split()), s
+    assert "Folder for the PNGs" in CliRunner().invoke(main, ["plot", "--help"]).output

@@ -82,10 +82,12 @@ def main():
 
 @main.command("run")
 @click.argument("demo", type=click.Path())
-@click.option("--task", required=True, type=click.Choice(["scissors", "screwdriver"]))
+@click.option("--task", required=True, type=click.Choice(["scissors", "screwdriver"]),
+              help="Task (object); must match the demo's meta.task.")
 @click.option("--hand", "hand_name", required=True, help="Hand name (leap, wuji) or a path to a hand.yaml.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="reference.npz to write.")
-@click.option("--method", type=click.Choice(METHODS), default="interaction-mesh", show_default=True)
+@click.option("--method", type=click.Choice(METHODS), default="interaction-mesh", show_default=True,
+              help="interaction-mesh (Laplacian SQP with non-penetration), or the ik / ik-project baselines.")
 @click.option("--frames", type=int, default=None, help="Only the first N frames at 120 Hz (quick runs).")
 @click.option("--scene", "scene_path", type=click.Path(), default=None,
               help="Scene MJCF (default: built from the task and hand).")
@@ -95,7 +97,11 @@ def main():
 @force_option
 @run_cli
 def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_solver, force):
-    """Retarget DEMO (a demo MCAP) into a reference NPZ."""
+    """Retarget DEMO (a demo MCAP with /hand/keypoints, e.g. from regrind-triangulate) into a
+    reference NPZ (schema `reference`): the demo resampled to 120 Hz and scaled by the hand's
+    object_scale, scene qpos per frame (wrist xyz [m] and rotations [rad], hand joints [rad],
+    object pose), robot/human/object keypoints [m], penetration [m], pickup/use phases. A progress
+    bar shows on a terminal; exits 2 on bad input. Reruns give the same arrays except solve_time [s]."""
     from stages.common.artifacts import check_output
 
     from .solver import RetargetConfig
@@ -148,7 +154,7 @@ def compare_cmd(refs, out_dir, as_json):
 @main.command("plot")
 @click.argument("ref", type=click.Path())
 @click.option("--frame", type=int, default=0, show_default=True, help="Frame whose interaction mesh is drawn.")
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Folder for the PNGs.")
 @run_cli
 def plot_cmd(ref, frame, out_dir):
     """Per-frame penetration, energy and joint plots, and one frame's interaction mesh (PNG)."""
