@@ -277,3 +277,22 @@ def test_cli_help_keeps_the_example_lines():
     h = CliRunner().invoke(main, ["--help"]).output
     lines = [ln.strip() for ln in h.splitlines()]  # one example per line, not re-wrapped
     assert "regrind-render reference.npz --out ref.gif --width 320 --height 240 --stride 8 --no-markers" in lines
+
+
+def test_rendering_reports_progress(gl, scene, monkeypatch):
+    """Long renders show a progress bar (stages.common.cli.progress, shown on a terminal only)."""
+    from stages.common import cli
+    from stages.render.render import CameraSpec, render_reference
+
+    calls = []
+    real = cli.progress
+
+    def watch(iterable, total=None, desc="", disable=None):
+        calls.append((total, desc))
+        return real(iterable, total=total, desc=desc, disable=disable)
+
+    monkeypatch.setattr(cli, "progress", watch)
+    arrays, meta = _reference(scene, 3)
+    frames = render_reference({**arrays, "meta": meta}, scene, width=16, height=12, frames=[0, 1, 2],
+                              camera=CameraSpec(distance=0.8), markers=())
+    assert frames.shape == (3, 12, 16, 3) and calls == [(3, "render")]

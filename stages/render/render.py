@@ -237,8 +237,10 @@ def render_reference(
     buf = np.empty((height, width, 3), np.uint8)
     depth = np.empty((height, width), np.float32)
     cams = []
+    from stages.common import cli as _cli  # (looked up here, so tests can watch the progress bar)
+
     try:
-        for n, i in enumerate(idx):
+        for n, i in enumerate(_cli.progress(idx, total=len(idx), desc="render")):
             d.qpos[:] = qpos[i]
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
