@@ -291,3 +291,7 @@ def test_folders_and_wrong_kinds_given_as_input_files(tmp_path):
     with zipfile.ZipFile(ref, "w") as zf:
         zf.writestr("__header__.npy", b"")
     fails(tmp_path, ["demo", ref], "reference.npz", "expected a 'demo' artifact (MCAP)")
+
+
+def test_unknown_task_is_refused(tmp_path, cap):
+    fails(tmp_path, ["capture", cap, "--task", "knife"], "field '--task'", "scissors, screwdriver", "'knife'")
