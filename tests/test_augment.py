@@ -198,7 +198,9 @@ def test_cli_bad_scene_and_suffix_one_line(tmp_path, leap_scene):
     (tmp_path / "bad.xml").write_text("<mujoco><worldbody>\n<body>\n")
     for args, match in ((["--scene", str(tmp_path / "bad.xml")], "does not load in MuJoCo"),
                         (["--scene", str(tmp_path / "none.xml")], "does not exist"),
-                        (["--out", str(tmp_path / "a.mcap")], "output must end in .npz")):
+                        (["--out", str(tmp_path / "a.mcap")], "output must end in .npz"),
+                        (["--max-dxy", "-0.01"], "field '--max-dxy': is -0.01; expected >= 0"),
+                        (["--max-dpsi", "nan"], "field '--max-dpsi'")):
         r = CliRunner().invoke(main, [str(ref), "--out", str(tmp_path / "a.npz")] + args)
         lines = [ln for ln in r.output.splitlines() if ln.strip()]
         assert r.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and match in lines[0], r.output

@@ -52,6 +52,9 @@ def main(reference: Path, out: Path, num: int, scene: Path | None, max_dxy: floa
     check_output(png, force)
     if num < 1:
         raise InputError(None, "--num", f"is {num}; expected >= 1")
+    for name, v in (("--max-dxy", max_dxy), ("--max-dpsi", max_dpsi)):
+        if not v >= 0:
+            raise InputError(None, name, f"is {v}; expected >= 0")
     art = read_npz(reference, "reference")
     meta = art.meta
     m, scene_path = _scene_model(reference, meta, scene)
