@@ -391,3 +391,5 @@ def test_cli_refuses_bad_input_before_any_work(tmp_path):
     r = CliRunner().invoke(main, ["--task", "scissors", "--out", str(tmp_path / "demo.mcap"), "--force"])
     assert r.exit_code == 2 and "is a file; expected a folder" in r.output and len(r.output.strip().splitlines()) == 1
     assert (tmp_path / "demo.mcap").read_bytes() == b"keep"
+    r = CliRunner().invoke(main, ["--task", "scissors", "--out", str(tmp_path / "new"), "--distance", "-0.8"])
+    assert r.exit_code == 2 and "field '--distance': must be > 0 m" in r.output and not (tmp_path / "new").exists()

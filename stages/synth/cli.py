@@ -36,6 +36,8 @@ def main(task, seed, out, force, noise_px, outlier_rate, drop_rate, low_conf_rat
     check_output(out, force, folder=True)
     if duration is not None and not 2.0 <= duration <= 60.0:
         raise InputError(None, "--duration", f"must be within [2, 60] s, got {duration}")
+    if not distance > 0:
+        raise InputError(None, "--distance", f"must be > 0 m, got {distance}")
     if n_cameras < 2:
         raise InputError(None, "--cameras", f"must be >= 2, got {n_cameras}")
     noise = NoiseModel(pixel_sigma=noise_px, outlier_rate=outlier_rate, drop_rate=drop_rate, low_conf_rate=low_conf_rate)
