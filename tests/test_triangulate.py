@@ -276,3 +276,7 @@ def test_cli_output_suffixes_checked_before_reading(tmp_path):
         lines = [ln for ln in r.output.splitlines() if ln.strip()]
         assert r.exit_code == 2 and len(lines) == 1 and match in lines[0], r.output
     assert list(tmp_path.iterdir()) == []
+    for opt, v in (("--oneeuro-min-cutoff", "-1"), ("--oneeuro-beta", "-0.5")):
+        r = CliRunner().invoke(main, [str(src), "--out", str(tmp_path / "x.mcap"), "--smooth", "oneeuro", opt, v])
+        assert r.exit_code == 2 and opt in r.output, r.output
+    assert list(tmp_path.iterdir()) == []

@@ -31,8 +31,8 @@ from .stage import plot_report, triangulate_demo
               help="Temporal smoothing of the 3D keypoints.")
 @click.option("--smooth-window", type=click.IntRange(min=3), default=7, show_default=True,
               help="Savitzky-Golay window [frames] (order 2).")
-@click.option("--oneeuro-min-cutoff", type=float, default=1.0, show_default=True, help="One-euro minimum cutoff [Hz].")
-@click.option("--oneeuro-beta", type=float, default=5.0, show_default=True, help="One-euro speed coefficient [s/m].")
+@click.option("--oneeuro-min-cutoff", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True, help="One-euro minimum cutoff [Hz].")
+@click.option("--oneeuro-beta", type=click.FloatRange(min=0), default=5.0, show_default=True, help="One-euro speed coefficient [s/m].")
 @click.option("--inlier-px", type=click.FloatRange(min=0, min_open=True), default=12.0, show_default=True,
               help="RANSAC inlier threshold on the reprojection error [px].")
 @click.option("--min-confidence", type=click.FloatRange(0, 1), default=0.05, show_default=True,
