@@ -141,3 +141,12 @@ def test_wrong_container_folder_and_output_checks(tmp_path):
     finally:
         os.umask(mask)
     assert (q.stat().st_mode & 0o777) == 0o644
+
+
+def test_output_that_is_an_input_is_refused_even_with_force(tmp_path):
+    from stages.common.artifacts import check_output
+
+    d = write_demo(tmp_path / "d.mcap", _demo(), provenance("test"))
+    with pytest.raises(InputError, match="is also an input"):
+        check_output(tmp_path / "." / "d.mcap", True, ".mcap", inputs=[d])
+    check_output(tmp_path / "e.mcap", True, ".mcap", inputs=[d])

@@ -295,3 +295,11 @@ def test_folders_and_wrong_kinds_given_as_input_files(tmp_path):
 
 def test_unknown_task_is_refused(tmp_path, cap):
     fails(tmp_path, ["capture", cap, "--task", "knife"], "field '--task'", "scissors, screwdriver", "'knife'")
+
+
+def test_output_same_as_input_is_refused_with_force(tmp_path):
+    src = write_demo(tmp_path / "d.mcap", _demo(), provenance("test"))
+    before = src.read_bytes()
+    r = CliRunner().invoke(ingest, ["demo", str(src), "--out", str(tmp_path / "." / "d.mcap"), "--force", "--rate", "60"])
+    assert r.exit_code == 2 and "is also an input" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert src.read_bytes() == before

@@ -135,15 +135,19 @@ def atomic_path(path: str | Path, force: bool = False) -> Iterator[Path]:
 
 
 def check_output(path: str | Path, force: bool, suffix: str | Sequence[str] | None = None,
-                 folder: bool = False) -> None:
+                 folder: bool = False, inputs: Sequence[str | Path] = ()) -> None:
     """Fail early (before any work) when an output exists and --force is not given, when it
     exists as the wrong thing (a folder for a file output; a file for a ``folder`` output, which
-    --force must not replace either), or (given ``suffix``, e.g. ".npz") when its name does not end so."""
+    --force must not replace either), when it is one of ``inputs`` (never overwritten, even with
+    --force), or (given ``suffix``, e.g. ".npz") when its name does not end so."""
     path = Path(path)
     if suffix is not None:
         allowed = (suffix,) if isinstance(suffix, str) else tuple(suffix)
         if path.suffix.lower() not in allowed:
             raise InputError(path, None, f"output must end in {' or '.join(allowed)}")
+    for src in inputs:
+        if path.exists() and Path(src).exists() and os.path.samefile(path, src):
+            raise InputError(path, None, "is also an input of this command; write the output to another file")
     if folder and path.exists() and not path.is_dir():
         raise InputError(path, None, "is a file; expected a folder path for the output")
     if not folder and path.is_dir():

@@ -37,14 +37,14 @@ def _finish(demo: Demo, out: Path, force: bool, rate: float | None, inputs: list
     click.echo(f"wrote {out}: {', '.join(parts)} (source {demo.source})")
 
 
-def _start(out: Path, force: bool, task: str | None = None) -> None:
+def _start(out: Path, force: bool, task: str | None = None, source: Path | None = None) -> None:
     from ..common.models.objects import TASKS
 
     if out.suffix.lower() != ".mcap":
         raise InputError(out, None, "output must be a .mcap file (a demo artifact)")
     if task is not None and task not in TASKS:
         raise InputError(None, "--task", f"expected one of {', '.join(TASKS)}, got {task!r}")
-    check_output(out, force)
+    check_output(out, force, inputs=[source] if source is not None else ())
 
 
 @click.group()
@@ -62,7 +62,7 @@ def arctic(seq: Path, hand: str, source_rate: float, out: Path, force: bool, rat
     """ARCTIC processed sequence (processed/seqs/<subject>/<seq>.npy, or a flat .npz)."""
     from .arctic import load_arctic
 
-    _start(out, force, task)
+    _start(out, force, task, seq)
     demo = load_arctic(seq, hand=hand, rate_hz=source_rate, task=task)
     _finish(demo, out, force, rate, [seq], {"source": "arctic", "hand": hand, "source_rate": source_rate})
 
@@ -81,7 +81,7 @@ def hdf5(file: Path, source_rate: float, group: str | None, joint_order: str, ou
     """REGRIND-style demo HDF5 (mano_joint_coord (T,21,3), qpos (T,30))."""
     from .hdf5 import load_hdf5
 
-    _start(out, force, task)
+    _start(out, force, task, file)
     demo = load_hdf5(file, source_rate=source_rate, group=group, joint_order=joint_order, task=task)
     _finish(demo, out, force, rate, [file],
             {"source": "regrind-hdf5", "source_rate": source_rate, "group": group, "joint_order": joint_order})
@@ -97,7 +97,7 @@ def capture(folder: Path, max_mocap_gap: float, out: Path, force: bool, rate: fl
     """Raw capture folder (capture.json, calibration, per-camera detections, Motive CSV)."""
     from .capture import load_capture
 
-    _start(out, force, task)
+    _start(out, force, task, folder)
     demo = load_capture(folder, task=task, max_mocap_gap_s=max_mocap_gap)
     _finish(demo, out, force, rate, [folder], {"source": "capture", "max_mocap_gap": max_mocap_gap})
 
@@ -108,7 +108,7 @@ def capture(folder: Path, max_mocap_gap: float, out: Path, force: bool, rate: fl
 @run_cli
 def demo(file: Path, out: Path, force: bool, rate: float | None, task: str | None):
     """An existing demo artifact: resample it and/or set its task."""
-    _start(out, force, task)
+    _start(out, force, task, file)
     d = read_demo(file)
     if task is not None:
         d.task = task

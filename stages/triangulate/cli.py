@@ -48,7 +48,7 @@ def main(demo, out, report_path, plot, max_gap, smooth, smooth_window, oneeuro_m
          inlier_px, min_confidence, robust, temporal_check, seed, force):
     report_path = report_path or out.with_name(f"{out.stem}_report.json")
     plot_path = report_path.with_suffix(".png")
-    check_output(out, force, ".mcap")
+    check_output(out, force, ".mcap", inputs=[demo])
     check_output(report_path, force, ".json")
     if plot:
         check_output(plot_path, force, ".png")
