@@ -349,7 +349,6 @@ def write_video(path: str | Path, frames: np.ndarray, fps: float = 30.0, force: 
                 raise RenderError(f"MP4 writing failed ({str(e).splitlines()[0]})") from None
             finally:
                 wr.close()
-        _umask_mode(tmp)
     return path
 
 
@@ -384,17 +383,7 @@ def write_png(path: str | Path, image: np.ndarray, force: bool = False) -> Path:
     path = Path(path)
     with atomic_path(path, force=force) as tmp:
         Image.fromarray(np.asarray(image, np.uint8)).save(tmp, format="PNG")
-        _umask_mode(tmp)
     return path
-
-
-def _umask_mode(path: Path) -> None:
-    """Give a temporary file (mkstemp: 0600) the mode a new file gets here, for sharing pictures."""
-    import os
-
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(path, 0o666 & ~mask)
 
 
 def sheet_indices(n: int, count: int = 6) -> np.ndarray:
