@@ -303,3 +303,8 @@ def test_output_same_as_input_is_refused_with_force(tmp_path):
     r = CliRunner().invoke(ingest, ["demo", str(src), "--out", str(tmp_path / "." / "d.mcap"), "--force", "--rate", "60"])
     assert r.exit_code == 2 and "is also an input" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert src.read_bytes() == before
+
+
+def test_capture_given_a_file(tmp_path):
+    src = write_demo(tmp_path / "demo.mcap", _demo(), provenance("test"))
+    fails(tmp_path, ["capture", src], "demo.mcap", "is a file, not a capture folder", "regrind-ingest demo")

@@ -129,6 +129,9 @@ def read_capture(folder: str | Path) -> Capture:
     folder = Path(folder)
     if folder.is_file() and folder.name == "capture.json":
         folder = folder.parent
+    if folder.is_file():
+        hint = "; a demo artifact goes through `regrind-ingest demo`" if folder.suffix.lower() == ".mcap" else ""
+        raise InputError(folder, None, f"is a file, not a capture folder (a folder with capture.json){hint}")
     if not folder.is_dir():
         raise InputError(folder, None, "is not a capture folder")
     manifest_path = folder / "capture.json"
