@@ -308,3 +308,29 @@ def test_output_same_as_input_is_refused_with_force(tmp_path):
 def test_capture_given_a_file(tmp_path):
     src = write_demo(tmp_path / "demo.mcap", _demo(), provenance("test"))
     fails(tmp_path, ["capture", src], "demo.mcap", "is a file, not a capture folder", "regrind-ingest demo")
+
+
+def test_click_usage_errors_are_one_line_in_every_cli(tmp_path):
+    """Unknown choices, bad option values and missing arguments: one 'error:' line, exit 2."""
+    from stages.augment.cli import main as augment
+    from stages.render.cli import main as render
+    from stages.retarget.cli import main as retarget
+    from stages.scene.cli import main as scene
+    from stages.synth.cli import main as synth
+    from stages.triangulate.cli import main as triangulate
+
+    out = str(tmp_path / "x")
+    cases = [(synth, ["--task", "knife", "--out", out], "'knife' is not one of"),
+             (ingest, ["arctic", "s.npy", "--out", out + ".mcap", "--hand", "middle"], "'middle' is not one of"),
+             (triangulate, ["d.mcap", "--out", out + ".mcap", "--inlier-px", "0"], "--inlier-px"),
+             (scene, ["--task", "hammer", "--hand", "leap", "--out", out + ".xml"], "'hammer' is not one of"),
+             (retarget, ["run", "d.mcap", "--task", "knife", "--hand", "leap", "--out", out + ".npz"], "'knife'"),
+             (retarget, ["run", "--task", "scissors"], "Missing argument 'DEMO'"),
+             (augment, ["r.npz", "--out", out + ".npz", "--num", "many"], "'many' is not a valid integer"),
+             (render, ["r.npz", "--out", out + ".mp4", "--lookat", "1,2"], "--lookat"),
+             (inspect, [], "Missing argument 'FILE'")]
+    for cli, args, match in cases:
+        r = CliRunner().invoke(cli, args)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert r.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and match in lines[0], r.stderr
+    assert list(tmp_path.iterdir()) == []

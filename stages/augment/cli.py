@@ -8,7 +8,7 @@ import click
 import numpy as np
 
 from stages.common.artifacts import atomic_path, check_output, provenance, read_npz, write_npz
-from stages.common.cli import force_option, run_cli, seed_option
+from stages.common.cli import Command, force_option, run_cli, seed_option
 from stages.common.errors import InputError
 
 
@@ -28,7 +28,7 @@ def _scene_model(reference: Path, meta: dict, scene: Path | None):
     return build_scene(meta["task"], meta["hand"], visual=False).mj_model(), None
 
 
-@click.command()
+@click.command(cls=Command)
 @click.argument("reference", type=click.Path(path_type=Path))
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="augment.npz to write")
 @click.option("--num", type=int, default=16, show_default=True, help="number of augmented references")

@@ -26,6 +26,37 @@ def run_cli(fn: Callable) -> Callable:
     return wrapper
 
 
+_NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
+
+
+class _UsageLine(click.ClickException):
+    """A click usage error (bad option value, missing argument) as the one ``error:`` line that
+    every other bad input gets, instead of click's usage block."""
+
+    exit_code = 2
+
+    def show(self, file=None) -> None:
+        click.echo(f"error: {self.format_message()} (see --help)", err=True)
+
+
+class Command(click.Command):
+    """click.Command whose usage errors are one line (``@click.command(cls=Command)``)."""
+
+    def parse_args(self, ctx, args):
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as e:
+            if isinstance(e, _NO_ARGS_IS_HELP):
+                raise
+            raise _UsageLine(e.format_message()) from None
+
+
+class Group(click.Group):
+    """click.Group whose subcommands are `Command`s (``@click.group(cls=Group)``)."""
+
+    command_class = Command
+
+
 force_option = click.option("--force", is_flag=True, help="Overwrite an existing output.")
 seed_option = click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
 

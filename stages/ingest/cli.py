@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from ..common.artifacts import check_output, provenance
-from ..common.cli import force_option, run_cli
+from ..common.cli import Group, force_option, run_cli
 from ..common.demo import Demo, read_demo, write_demo
 from ..common.errors import InputError
 from .resample import retime
@@ -47,7 +47,7 @@ def _start(out: Path, force: bool, task: str | None = None, source: Path | None 
     check_output(out, force, inputs=[source] if source is not None else ())
 
 
-@click.group()
+@click.group(cls=Group)
 def main():
     """Turn a human demonstration into a demo artifact (schema `demo`, MCAP)."""
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from ..common.cli import run_cli
+from ..common.cli import Command, run_cli
 from .summary import summarize, validate
 
 
@@ -65,7 +65,7 @@ def _print(summary: dict, violations: list[str] | None, warnings: list[str]) -> 
             con.print("[green]valid[/green]")
 
 
-@click.command()
+@click.command(cls=Command)
 @click.argument("file", type=click.Path(path_type=Path))
 @click.option("--validate", "do_validate", is_flag=True, help="Check the artifact fully; exit 1 on any violation.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable JSON summary.")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import click
 
-from stages.common.cli import force_option, run_cli
+from stages.common.cli import Command, force_option, run_cli
 from stages.common.errors import InputError
 
 
@@ -32,7 +32,7 @@ def _floats3(ctx, param, value):
     return v
 
 
-@click.command(help=__doc__)
+@click.command(cls=Command, help=__doc__)
 @click.argument("reference", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Video to write (.mp4 or .gif).")
 @click.option("--sheet", type=click.Path(dir_okay=False, path_type=Path), default=None,

@@ -10,7 +10,7 @@ import click
 import numpy as np
 
 from stages.common.artifacts import provenance, read_npz, sha256_of, write_npz
-from stages.common.cli import force_option, progress, run_cli
+from stages.common.cli import Group, force_option, progress, run_cli
 from stages.common.errors import InputError
 
 from .pipeline import METHODS
@@ -75,7 +75,7 @@ def retarget_demo(demo_path: str, task: str, hand_name: str, method: str, frames
     return arrays, meta, res, asdict(cfg)
 
 
-@click.group()
+@click.group(cls=Group)
 def main():
     """Retarget a human demo to a robot hand, compare references, plot one."""
 

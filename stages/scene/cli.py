@@ -12,7 +12,7 @@ from pathlib import Path
 
 import click
 
-from stages.common.cli import force_option, run_cli
+from stages.common.cli import Command, force_option, run_cli
 from stages.common.errors import InputError
 
 TASKS = ("scissors", "screwdriver")
@@ -29,7 +29,7 @@ def write_scene(task: str, hand: str, out: Path, force: bool = False, visual: bo
     return scene.write(out, force=force)
 
 
-@click.command(help=__doc__)
+@click.command(cls=Command, help=__doc__)
 @click.option("--task", type=click.Choice(TASKS), help="Task (object).")
 @click.option("--hand", help="Hand name (assets/hands/<hand>) or a hand.yaml path.")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Output MJCF file.")

@@ -7,13 +7,13 @@ import time
 
 import click
 
-from ..common.cli import force_option, run_cli, seed_option
+from ..common.cli import Command, force_option, run_cli, seed_option
 from ..common.errors import InputError
 from .render import NoiseModel, render_capture
 from .tasks import TASKS, make_motion
 
 
-@click.command(help=__doc__)
+@click.command(cls=Command, help=__doc__)
 @click.option("--task", type=click.Choice(TASKS), required=True, help="Scripted task.")
 @seed_option
 @click.option("--out", type=click.Path(), required=True, help="Capture folder to write (e.g. runs/scissors-leap/capture).")

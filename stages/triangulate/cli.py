@@ -8,14 +8,14 @@ from pathlib import Path
 import click
 
 from stages.common.artifacts import check_output, provenance, write_json
-from stages.common.cli import force_option, run_cli, seed_option
+from stages.common.cli import Command, force_option, run_cli, seed_option
 from stages.common.demo import read_demo, write_demo
 
 from .core import SMOOTHERS, TriangulationConfig
 from .stage import plot_report, triangulate_demo
 
 
-@click.command(help="Triangulate a demo's multi-view 2D hand detections (/views/detections + "
+@click.command(cls=Command, help="Triangulate a demo's multi-view 2D hand detections (/views/detections + "
                "meta.calibration) into 3D hand keypoints: undistortion, confidence-weighted DLT, "
                "RANSAC over views, Levenberg-Marquardt refinement, gap filling, optional smoothing. "
                "Writes the demo with /hand/keypoints (keypoints, confidence, flags 0 observed / 1 filled / "
