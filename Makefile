@@ -57,7 +57,7 @@ $(RUN)/scene.xml: $(call stage_src,scene) $(shell find assets -type f 2>/dev/nul
 	$(BIN)/regrind-scene --task $(TASK) --hand $(HAND) --out $@ --force
 
 $(RUN)/reference.npz: $(RUN)/demo3d.mcap $(RUN)/scene.xml $(call stage_src,retarget)
-	$(BIN)/regrind-retarget run $< --task $(TASK) --hand $(HAND) --out $@ --force $(RETARGET_OPTS)
+	$(BIN)/regrind-retarget run $< --scene $(RUN)/scene.xml --task $(TASK) --hand $(HAND) --out $@ --force $(RETARGET_OPTS)
 
 $(RUN)/augment.npz: $(RUN)/reference.npz $(call stage_src,augment)
 	$(BIN)/regrind-augment $< --out $@ --seed $(SEED) --force $(AUGMENT_OPTS)
