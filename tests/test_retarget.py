@@ -407,3 +407,32 @@ def test_cli_help_describes_inputs_outputs_and_units():
     for s in ("demo MCAP", "120 Hz", "[rad]", "[m]", "solve_time", "--task", "must match the demo", "ik-project baselines"):
         assert s in " ".join(h.split()), s
     assert "Folder for the PNGs" in CliRunner().invoke(main, ["plot", "--help"]).output
+
+
+def test_plot_and_compare_refuse_existing_pngs_before_any_work_and_write_atomically(tmp_path):
+    from click.testing import CliRunner
+
+    from stages.common.errors import OutputExistsError
+    from stages.retarget.cli import main
+    from stages.retarget.plots import plot_compare
+
+    missing = str(tmp_path / "missing.npz")  # never read: the existing output is refused first
+    (tmp_path / "trajectories.png").write_bytes(b"old")
+    (tmp_path / "compare.png").write_bytes(b"old")
+    for args in (["plot", missing, "--out", str(tmp_path)], ["compare", missing, "--out", str(tmp_path)]):
+        r = CliRunner().invoke(main, args)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert r.exit_code == 2 and len(lines) == 1 and "exists; pass --force" in lines[0], r.output
+        r = CliRunner().invoke(main, args + ["--force"])  # gets past the check, to the missing input
+        assert r.exit_code == 2 and "missing.npz" in r.stderr and "exists" not in r.stderr, r.output
+    r = CliRunner().invoke(main, ["plot", missing, "--out", str(tmp_path / "compare.png"), "--force"])
+    assert r.exit_code == 2 and "is a file" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert (tmp_path / "trajectories.png").read_bytes() == b"old"
+
+    T = 5
+    arrays = {"t": np.arange(T) / 120.0, "max_penetration": np.linspace(0, 1e-3, T), "laplacian_energy": np.ones(T)}
+    with pytest.raises(OutputExistsError):
+        plot_compare(["a"], [arrays], tmp_path)
+    p = plot_compare(["a"], [arrays], tmp_path, force=True)
+    assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["compare.png", "trajectories.png"]  # no temp files left

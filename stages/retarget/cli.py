@@ -75,6 +75,15 @@ def retarget_demo(demo_path: str, task: str, hand_name: str, method: str, frames
     return arrays, meta, res, asdict(cfg)
 
 
+def _check_pngs(out_dir: str, names: list[str], force: bool, inputs) -> None:
+    """Refuse (before any work) an OUT that is a file, or PNGs in it that exist, unless --force."""
+    from stages.common.artifacts import check_output
+
+    check_output(out_dir, True, folder=True)
+    for n in names:
+        check_output(Path(out_dir) / n, force, ".png", inputs=inputs)
+
+
 @click.group(cls=Group)
 def main():
     """Retarget a human demo to a robot hand, compare references, plot one."""
@@ -131,12 +140,17 @@ def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_s
 @click.argument("refs", nargs=-1, required=True, type=click.Path())
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None, help="Folder for compare.png.")
 @click.option("--json", "as_json", is_flag=True, help="Print the metrics as JSON.")
+@force_option
 @run_cli
-def compare_cmd(refs, out_dir, as_json):
-    """Quality metrics of several references side by side."""
+def compare_cmd(refs, out_dir, as_json, force):
+    """Quality metrics of several references side by side (and OUT/compare.png with --out)."""
     import json
 
     from .metrics import format_table, reference_metrics
+    from .plots import COMPARE_PNG
+
+    if out_dir:
+        _check_pngs(out_dir, [COMPARE_PNG], force, refs)
 
     arts = [read_npz(r, KIND) for r in refs]
     names = [f"{Path(r).stem}:{a.meta['method']}" for r, a in zip(refs, arts, strict=False)]
@@ -148,20 +162,23 @@ def compare_cmd(refs, out_dir, as_json):
     if out_dir:
         from .plots import plot_compare
 
-        click.echo(f"wrote {plot_compare(names, [a.data for a in arts], out_dir)}", err=True)
+        click.echo(f"wrote {plot_compare(names, [a.data for a in arts], out_dir, force=force)}", err=True)
 
 
 @main.command("plot")
 @click.argument("ref", type=click.Path())
 @click.option("--frame", type=int, default=0, show_default=True, help="Frame whose interaction mesh is drawn.")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Folder for the PNGs.")
+@force_option
 @run_cli
-def plot_cmd(ref, frame, out_dir):
-    """Per-frame penetration, energy and joint plots, and one frame's interaction mesh (PNG)."""
-    from .plots import plot_reference
+def plot_cmd(ref, frame, out_dir, force):
+    """Per-frame penetration, energy and joint plots, and one frame's interaction mesh (PNG):
+    OUT/trajectories.png and OUT/mesh_frameNNNNN.png."""
+    from .plots import plot_reference, reference_pngs
 
+    _check_pngs(out_dir, reference_pngs(frame), force, [ref])
     art = read_npz(ref, KIND)
     if not 0 <= frame < len(np.asarray(art.data["t"])):
         raise InputError(ref, "--frame", f"expected 0..{len(art.data['t']) - 1}, got {frame}")
-    for p in plot_reference(art.data, art.meta, frame, out_dir):
+    for p in plot_reference(art.data, art.meta, frame, out_dir, force=force):
         click.echo(f"wrote {p}", err=True)

@@ -7,6 +7,21 @@ from pathlib import Path
 
 import numpy as np
 
+from stages.common.artifacts import atomic_path
+
+COMPARE_PNG = "compare.png"
+TRAJECTORIES_PNG = "trajectories.png"
+
+
+def mesh_png(frame: int) -> str:
+    """File name of the interaction-mesh plot of ``frame``."""
+    return f"mesh_frame{frame:05d}.png"
+
+
+def reference_pngs(frame: int) -> list[str]:
+    """File names `plot_reference` writes for ``frame`` (so a CLI can refuse them before any work)."""
+    return [TRAJECTORIES_PNG, mesh_png(frame)]
+
 
 def _plt():
     import matplotlib
@@ -17,7 +32,17 @@ def _plt():
     return plt
 
 
-def plot_reference(arrays: dict, meta: dict, frame: int, out_dir: str | Path) -> list[Path]:
+def _save(plt, fig, path: Path, force: bool) -> Path:
+    """Save ``fig`` as a PNG atomically; refuse an existing file unless ``force``."""
+    try:
+        with atomic_path(path, force) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
+    finally:
+        plt.close(fig)
+    return path
+
+
+def plot_reference(arrays: dict, meta: dict, frame: int, out_dir: str | Path, force: bool = False) -> list[Path]:
     from .mesh import InteractionMesh
 
     plt = _plt()
@@ -44,10 +69,7 @@ def plot_reference(arrays: dict, meta: dict, frame: int, out_dir: str | Path) ->
         ax[2].legend(fontsize=6, ncol=4)
     fig.suptitle(f"{meta['task']} / {meta['hand']} / {meta['method']}")
     fig.tight_layout()
-    p = out / "trajectories.png"
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(plt, fig, out / TRAJECTORIES_PNG, force))
 
     k = int(np.clip(frame, 0, len(t) - 1))
     okp, hkp, rkp = (np.asarray(arrays[n])[k] for n in ("object_keypoints", "human_keypoints", "robot_keypoints"))
@@ -68,14 +90,11 @@ def plot_reference(arrays: dict, meta: dict, frame: int, out_dir: str | Path) ->
         a.set_zlim(c[2] - r, c[2] + r)
         a.legend(fontsize=7)
     fig.suptitle(f"interaction mesh, frame {k} (t = {t[k]:.3f} s)")
-    p = out / f"mesh_frame{k:05d}.png"
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(plt, fig, out / mesh_png(k), force))
     return paths
 
 
-def plot_compare(names: list[str], arrays_list: list[dict], out_dir: str | Path) -> Path:
+def plot_compare(names: list[str], arrays_list: list[dict], out_dir: str | Path, force: bool = False) -> Path:
     plt = _plt()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -88,7 +107,4 @@ def plot_compare(names: list[str], arrays_list: list[dict], out_dir: str | Path)
     ax[1].set_xlabel("t [s]")
     ax[0].legend(fontsize=8)
     fig.tight_layout()
-    p = out / "compare.png"
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    return p
+    return _save(plt, fig, out / COMPARE_PNG, force)
