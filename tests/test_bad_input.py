@@ -334,3 +334,18 @@ def test_click_usage_errors_are_one_line_in_every_cli(tmp_path):
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert r.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error: ") and match in lines[0], r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_unknown_subcommand_is_one_line(tmp_path):
+    """An unknown subcommand or group option of a group CLI: one 'error:' line, exit 2, no usage block."""
+    from stages.retarget.cli import main as retarget
+
+    for cli, args, match in ((ingest, ["bogus"], "No such command 'bogus'"),
+                             (retarget, ["bogus", "x.npz"], "No such command 'bogus'"),
+                             (retarget, ["--bogus"], "No such option '--bogus'")):
+        r = CliRunner().invoke(cli, args)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert r.exit_code == 2 and lines == [lines[0]] and lines[0].startswith("error: ") and match in lines[0], r.stderr
+        assert lines[0].endswith("(see --help)") and "Usage:" not in r.output
+    r = CliRunner().invoke(retarget, ["--help"])
+    assert r.exit_code == 0 and "compare" in r.output and "plot" in r.output

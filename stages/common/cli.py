@@ -39,22 +39,34 @@ class _UsageLine(click.ClickException):
         click.echo(f"error: {self.format_message()} (see --help)", err=True)
 
 
+def _one_line(call: Callable, *args):
+    """``call(*args)`` with a click usage error turned into a `_UsageLine` (no-args help stays)."""
+    try:
+        return call(*args)
+    except click.UsageError as e:
+        if isinstance(e, _NO_ARGS_IS_HELP):
+            raise
+        raise _UsageLine(e.format_message()) from None
+
+
 class Command(click.Command):
     """click.Command whose usage errors are one line (``@click.command(cls=Command)``)."""
 
     def parse_args(self, ctx, args):
-        try:
-            return super().parse_args(ctx, args)
-        except click.UsageError as e:
-            if isinstance(e, _NO_ARGS_IS_HELP):
-                raise
-            raise _UsageLine(e.format_message()) from None
+        return _one_line(super().parse_args, ctx, args)
 
 
 class Group(click.Group):
-    """click.Group whose subcommands are `Command`s (``@click.group(cls=Group)``)."""
+    """click.Group whose subcommands are `Command`s (``@click.group(cls=Group)``) and whose own
+    usage errors (an unknown subcommand, a bad group option) are one line too."""
 
     command_class = Command
+
+    def parse_args(self, ctx, args):
+        return _one_line(super().parse_args, ctx, args)
+
+    def resolve_command(self, ctx, args):
+        return _one_line(super().resolve_command, ctx, args)
 
 
 force_option = click.option("--force", is_flag=True, help="Overwrite an existing output.")
