@@ -131,3 +131,19 @@ def test_not_an_artifact(tmp_path):
     assert r.exit_code == 2 and "unknown artifact type" in r.stderr
     r = CliRunner().invoke(inspect, [str(tmp_path / "none.mcap")])
     assert r.exit_code == 2 and "does not exist" in r.stderr
+
+
+def test_json_or_npz_without_a_regrind_header_is_refused(tmp_path):
+    """A JSON schema, a plain JSON object or a header-less NPZ: exit 2, one line, even without --validate."""
+    from pathlib import Path
+
+    import schemas
+
+    (tmp_path / "plain.json").write_text('{"a": 1}')
+    np.savez(tmp_path / "plain.npz", x=np.zeros(3))
+    for p in (Path(schemas.__file__).parent / "demo.schema.json", tmp_path / "plain.json", tmp_path / "plain.npz"):
+        for extra in ([], ["--json"]):
+            r = CliRunner().invoke(inspect, [str(p), *extra])
+            lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+            assert r.exit_code == 2 and len(lines) == 1 and "not a regrind artifact" in lines[0], r.output
+            assert lines[0].startswith(f"error: {p}") and r.stdout == ""

@@ -149,6 +149,10 @@ def summarize(path: str | Path) -> dict:
             extra.update(cap_extra)
     else:
         raise InputError(path, None, "unknown artifact type; expected .npz, .mcap, .json or a capture folder")
+    name = header.get("schema", {}).get("name") if isinstance(header.get("schema"), dict) else None
+    if not isinstance(name, str) or not name:
+        raise InputError(path, None, "is not a regrind artifact (no header with schema.name; "
+                                     "expected a file written by a regrind stage)")
     meta = dict(header.get("meta", {}) or {})
     if isinstance(meta.get("calibration"), dict):
         cams = meta["calibration"].get("cameras", [])
