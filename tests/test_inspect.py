@@ -147,3 +147,18 @@ def test_json_or_npz_without_a_regrind_header_is_refused(tmp_path):
             lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
             assert r.exit_code == 2 and len(lines) == 1 and "not a regrind artifact" in lines[0], r.output
             assert lines[0].startswith(f"error: {p}") and r.stdout == ""
+
+
+def test_scene_xml_shows_its_provenance(tmp_path):
+    from stages.common.models.scene import build_scene
+
+    p = build_scene("screwdriver", "leap", visual=False).write(tmp_path / "scene.xml")
+    s = inspect_json(p, "--validate")
+    assert s["kind"] == "scene" and s["container"] == "xml" and s["valid"] and not s["warnings"]
+    assert s["provenance"]["stage"] == "scene" and s["provenance"]["config"]["object_scale"] == 1.5
+    assert "assets/objects/screwdriver/object.yaml" in [i["path"] for i in s["provenance"]["inputs"]]
+    r = CliRunner().invoke(inspect, [str(p)])
+    assert r.exit_code == 0 and "stage scene" in r.stdout and "assets/hands/leap/hand.yaml" in r.stdout
+    (tmp_path / "plain.xml").write_text("<mujoco/>")
+    r = CliRunner().invoke(inspect, [str(tmp_path / "plain.xml")])
+    assert r.exit_code == 2 and "not a regrind artifact" in r.stderr

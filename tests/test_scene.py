@@ -313,3 +313,32 @@ def test_cli_help_keeps_the_example_lines():
     h = CliRunner().invoke(main, ["--help"]).output
     lines = [ln.strip() for ln in h.splitlines()]  # one example per line, not re-wrapped
     assert "regrind-scene --task scissors --hand leap --out runs/scissors-leap/scene.xml --force" in lines
+
+
+def test_scene_file_records_its_provenance_and_stays_deterministic(tmp_path):
+    """The leading comment: stage "scene", version, task, hand, scale and the sha256 of every asset
+    file (hand.yaml, hand MJCF, object.yaml, meshes); same bytes twice; MuJoCo and Pinocchio load it."""
+    from stages.common.artifacts import __version__, sha256_of
+    from stages.common.models.scene import REPO_ROOT, header_info
+
+    s = scene("scissors", "leap")
+    a, b = s.write(tmp_path / "a.xml"), s.write(tmp_path / "b.xml")
+    text = a.read_text()
+    assert a.read_bytes() == b.read_bytes() == build_scene("scissors", "leap").write(tmp_path / "c.xml").read_bytes()
+    info = header_info(text)
+    prov = info["provenance"]
+    assert info["schema"]["name"] == "scene" and prov["stage"] == "scene" and prov["package_version"] == __version__
+    assert prov["config"]["task"] == "scissors" and prov["config"]["hand"] == "leap"
+    assert prov["config"]["object_scale"] == 2.0 and prov["config"]["visual"] is True
+    inputs = {i["path"]: i["sha256"] for i in prov["inputs"]}
+    for rel in ("assets/hands/leap/hand.yaml", "assets/hands/leap/leap_right.xml",
+                "assets/objects/scissors/object.yaml", "assets/objects/scissors/top_ring.stl"):
+        assert inputs[rel] == sha256_of(REPO_ROOT / rel), rel
+    import re
+    from pathlib import Path
+
+    files = {Path(f).relative_to(REPO_ROOT).as_posix() for f in re.findall(r'\bfile="([^"]*)"', s.xml)}
+    assert len(files) >= 7 and files <= set(inputs)  # every mesh file the MJCF references
+    assert text.index("regrind-header:") < text.index("<mujoco")
+    assert mujoco.MjModel.from_xml_path(str(a)).nq == s.nq
+    assert PinScene.from_file(a) is not None

@@ -23,7 +23,7 @@ from ..common.errors import InputError, RegrindError
 def _container(path: Path) -> str:
     if path.is_dir():
         return "dir"
-    return {".npz": "npz", ".mcap": "mcap", ".json": "json"}.get(path.suffix.lower(), "unknown")
+    return {".npz": "npz", ".mcap": "mcap", ".json": "json", ".xml": "xml"}.get(path.suffix.lower(), "unknown")
 
 
 def _as_float(values: list) -> np.ndarray | None:
@@ -147,8 +147,11 @@ def summarize(path: str | Path) -> dict:
             fields += cap_fields
             times += cap_times
             extra.update(cap_extra)
+    elif container == "xml":
+        header = _scene_header(path)
+        schema = {"title": "task-hand scene MJCF (regrind-scene)"}
     else:
-        raise InputError(path, None, "unknown artifact type; expected .npz, .mcap, .json or a capture folder")
+        raise InputError(path, None, "unknown artifact type; expected .npz, .mcap, .json, a scene .xml or a capture folder")
     name = header.get("schema", {}).get("name") if isinstance(header.get("schema"), dict) else None
     if not isinstance(name, str) or not name:
         raise InputError(path, None, "is not a regrind artifact (no header with schema.name; "
@@ -169,6 +172,39 @@ def summarize(path: str | Path) -> dict:
         "time": times,
         **extra,
     }
+
+
+def _scene_header(path: Path) -> dict:
+    """The provenance comment of a scene MJCF written by regrind-scene ({} when absent)."""
+    from ..common.models.scene import header_info
+
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            text = f.read(65536)
+    except OSError as e:
+        raise InputError(path, None, f"cannot be read ({e.strerror})") from None
+    return header_info(text) or {}
+
+
+def _validate_scene(path: Path, warnings: list[str]) -> None:
+    """A scene MJCF: its header, that MuJoCo loads it, and whether its asset files changed."""
+    import mujoco
+
+    from ..common.models.scene import resolve_portable_path
+
+    header = _scene_header(path)
+    if header.get("schema", {}).get("name") != "scene":
+        raise InputError(path, None, "is not a regrind scene (no regrind-header comment)")
+    try:
+        mujoco.MjModel.from_xml_path(str(path))
+    except Exception as e:  # noqa: BLE001
+        raise InputError(path, None, f"does not load in MuJoCo: {' '.join(str(e).split())}") from None
+    for inp in header.get("provenance", {}).get("inputs", []) or []:
+        p = resolve_portable_path(str(inp.get("path", "")))
+        if not p.exists():
+            warnings.append(f"asset {inp.get('path')} is missing here")
+        elif inp.get("sha256") and sha256_of(p) != inp["sha256"]:
+            warnings.append(f"asset {inp.get('path')} has changed since this scene was written (sha256 mismatch)")
 
 
 def _capture_summary(folder: Path) -> tuple[list[dict], list[dict], dict]:
@@ -200,6 +236,9 @@ def validate(path: str | Path) -> tuple[list[str], list[str]]:
     violations: list[str] = []
     warnings: list[str] = []
     try:
+        if _container(path) == "xml":
+            _validate_scene(path, warnings)
+            return violations, warnings
         art = read_artifact(path)
         if art.kind == "demo":
             from ..common.demo import read_demo

@@ -71,6 +71,7 @@ class Scene:
     cfg: HandConfig
     obj: ObjectModel
     spec: mujoco.MjSpec = field(repr=False)
+    visual: bool = True  # built with mesh visuals (build_scene's visual)
 
     @property
     def object_scale(self) -> float:
@@ -98,7 +99,9 @@ class Scene:
     def write(self, path: str | Path, force: bool = False) -> Path:
         """Write the MJCF atomically (refusing to overwrite without ``force``); mesh paths are
         made relative to the file where they share its top-level folder. A leading comment
-        records what the file is (task, hand, object scale, regrind version)."""
+        records what the file is (task, hand, object scale, regrind version) and its provenance
+        (`header_info`: stage "scene", the sha256 of every asset file it was built from), so the
+        same assets give the same bytes and MuJoCo/MJX/Pinocchio load it unchanged."""
         from stages.common.artifacts import atomic_path
 
         path = Path(path)
@@ -107,15 +110,37 @@ class Scene:
             tmp.write_text(self.header() + xml)
         return path
 
-    def header(self) -> str:
-        try:
-            from importlib.metadata import version
+    def source_files(self) -> list[Path]:
+        """The files this scene was built from: hand.yaml, the hand model file, object.yaml and
+        every mesh/texture file the MJCF references (sorted, no duplicates)."""
+        import re
 
-            ver = version("regrind")
-        except Exception:  # not installed: running from a checkout
-            ver = "unknown"
+        from stages.common.models.objects import object_yaml_path
+
+        files = {Path(self.cfg.path).resolve(), Path(self.cfg.mjcf).resolve(), object_yaml_path(self.task).resolve()}
+        files |= {Path(f).resolve() for f in re.findall(r'\bfile="([^"]*)"', self.xml)}
+        return sorted(files)
+
+    def provenance(self) -> dict:
+        """Stage "scene" provenance: package version, config (task, hand, object scale, sizes) and
+        the sha256 of `source_files` (paths relative to the repository, or pkg:<package>/...)."""
+        from stages.common.artifacts import provenance, sha256_of
+
+        prov = provenance("scene", {"task": self.task, "hand": self.hand, "object_scale": self.object_scale,
+                                    "visual": self.visual, "nq": self.nq, "nv": self.nv, "nu": self.nu})
+        prov["inputs"] = [{"path": _portable_path(f), "sha256": sha256_of(f)} for f in self.source_files()]
+        return prov
+
+    def header(self) -> str:
+        import json
+
+        prov = self.provenance()
+        info = {"schema": {"name": "scene", "version": SCENE_HEADER_VERSION}, "provenance": prov}
+        # "--" may not appear inside an XML comment; in JSON it can only be inside a string
+        doc = json.dumps(info, sort_keys=True).replace("--", "-\\u002d")
         return (f"<!-- regrind scene: task={self.task} hand={self.hand} object_scale={self.object_scale:g} "
-                f"nq={self.nq} nv={self.nv} nu={self.nu} regrind={ver}; built by stages.common.models.scene -->\n")
+                f"nq={self.nq} nv={self.nv} nu={self.nu} regrind={prov['package_version']}; "
+                f"built by stages.common.models.scene -->\n<!-- {HEADER_MARKER} {doc} -->\n")
 
     # ---- layout ----
     @property
@@ -335,6 +360,50 @@ def _geom_lowest_z(m: mujoco.MjModel, d: mujoco.MjData, g: int) -> float:
 REPO_ROOT = Path(__file__).resolve().parents[3]
 
 
+SCENE_HEADER_VERSION = "1.0.0"
+HEADER_MARKER = "regrind-header:"
+
+
+def header_info(text: str) -> dict | None:
+    """The {schema, provenance} header a written scene file starts with (None when absent)."""
+    import json
+    import re
+
+    mt = re.search(r"<!-- " + re.escape(HEADER_MARKER) + r" (\{.*?\}) -->", text[:65536])
+    if mt is None:
+        return None
+    try:
+        doc = json.loads(mt.group(1))
+    except json.JSONDecodeError:
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def _portable_path(p: Path) -> str:
+    """A path that is the same in every checkout: relative to the repository, pkg:<package>/<rel>
+    for a file of an installed package, else absolute."""
+    p = Path(p).resolve()
+    if p.is_relative_to(REPO_ROOT):
+        return p.relative_to(REPO_ROOT).as_posix()
+    parts = p.parts
+    if "site-packages" in parts:
+        return "pkg:" + "/".join(parts[parts.index("site-packages") + 1:])
+    return str(p)
+
+
+def resolve_portable_path(s: str) -> Path:
+    """The file a `_portable_path` string names in this checkout / environment."""
+    if s.startswith("pkg:"):
+        import importlib.util
+
+        pkg, _, rel = s[4:].partition("/")
+        spec = importlib.util.find_spec(pkg)
+        if spec is None or not spec.submodule_search_locations:
+            return Path(s)
+        return Path(list(spec.submodule_search_locations)[0]) / rel
+    return Path(s) if os.path.isabs(s) else REPO_ROOT / s
+
+
 def relative_mesh_paths(xml: str, base: Path) -> str:
     """Rewrite absolute mesh/texture ``file=`` paths inside the repository as paths relative to
     ``base`` when ``base`` is inside the repository too (a scene written under runs/ stays valid
@@ -473,7 +542,7 @@ def build_scene(task: str, hand: str | Path | HandConfig, visual: bool = True) -
     # keyframe "home" = default_qpos / default_ctrl (MuJoCo viewers and MJX-only tools use it)
     q0 = Scene(task, cfg.name, cfg, obj, spec).default_qpos()
     spec.add_key(name="home", qpos=list(q0), ctrl=list(q0[: 6 + len(cfg.joints)]))
-    return Scene(task, cfg.name, cfg, obj, spec)
+    return Scene(task, cfg.name, cfg, obj, spec, visual)
 
 
 _OPTION_FIELDS = ("timestep", "iterations", "ls_iterations", "integrator", "solver", "cone", "jacobian",
