@@ -317,7 +317,11 @@ class InteractionMeshRetargeter:
                 self.timers.rejected += 1
                 # the linearisation was too optimistic (constraints or cost): shrink the trust
                 # region and retry from the same iterate
+                # (a rejected step that the smaller region still contains would be the same QP
+                # solution, rejected again: skip those repeats, shrinking until the step is cut)
                 radius = 0.25 * radius
+                while np.all(np.abs(dq) < radius) and not np.all(radius <= cfg.xtol * self.radius):
+                    radius = 0.25 * radius
                 model.forward(q)
                 if np.all(radius <= cfg.xtol * self.radius) and pen <= cfg.clearance:
                     status = SOLVED
