@@ -10,7 +10,7 @@ BIN := $(VENV)/bin
 # stage options a user may override, e.g. make all RETARGET_OPTS="--method ik"
 SYNTH_OPTS ?=
 INGEST_OPTS ?=
-TRIANGULATE_OPTS ?=
+TRIANGULATE_OPTS ?= --smooth savgol
 RETARGET_OPTS ?=
 AUGMENT_OPTS ?=
 
