@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import osqp
 import qpsolvers
 import scipy.sparse as sp
 
@@ -227,6 +228,25 @@ def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.
 OSQP_SETTINGS = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, polishing=False, verbose=False, raise_error=False)
 
 
+def _osqp(qp: QP, settings: dict) -> np.ndarray | None:
+    """OSQP on the problem qpsolvers would hand it (A = [G; I], l = [-inf; lb], u = [h; ub]), built
+    as one CSC matrix (qpsolvers' sparse stacking cost ~20x the solve at these sizes)."""
+    n = len(qp.c)
+    if qp.G is None:
+        A, lo, hi = sp.identity(n, format="csc"), qp.lb, qp.ub
+    else:
+        G = qp.G.toarray() if sp.issparse(qp.G) else np.asarray(qp.G)
+        A = sp.csc_matrix(np.vstack([G, np.eye(n)]))
+        lo, hi = np.concatenate([np.full(len(qp.h), -np.inf), qp.lb]), np.concatenate([qp.h, qp.ub])
+    settings = dict(settings)
+    raise_error = settings.pop("raise_error", False)
+    solver = osqp.OSQP(algebra="builtin")  # the default; naming it skips a per-call search of the algebras
+    P = sp.csc_matrix(np.triu(qp.P.toarray() if sp.issparse(qp.P) else qp.P))  # OSQP reads the upper triangle
+    solver.setup(P=P, q=qp.c, A=A, l=lo, u=hi, **settings)
+    res = solver.solve(raise_error=raise_error)
+    return res.x if res.info.status_val == osqp.SolverStatus.OSQP_SOLVED else None
+
+
 def solve_qp(qp: QP, settings: dict | None = None, solver: str = "osqp") -> np.ndarray | None:
     """Solve with OSQP (default; or another qpsolvers backend, e.g. "daqp") through qpsolvers;
     None when the QP is infeasible or the solver fails. Crossed boxes (lb > ub: the previous
@@ -240,7 +260,7 @@ def solve_qp(qp: QP, settings: dict | None = None, solver: str = "osqp") -> np.n
             x = qpsolvers.solve_qp(qp.P.toarray(), qp.c, None if qp.G is None else qp.G.toarray(), qp.h,
                                    lb=qp.lb, ub=qp.ub, solver=solver, **kw)
         else:
-            x = qpsolvers.solve_qp(qp.P, qp.c, qp.G, qp.h, lb=qp.lb, ub=qp.ub, solver="osqp", **kw)
+            x = _osqp(qp, kw)
     except Exception:  # noqa: BLE001 - any solver failure is a failed QP, handled by the caller
         return None
     if x is None or not np.all(np.isfinite(x)):
