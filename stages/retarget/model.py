@@ -196,6 +196,7 @@ class SceneModel:
         self._req.enable_signed_distance = True
         self._res = coal.DistanceResult()
         self._jacp = np.zeros((3, m.nv))
+        self._body_jac: dict = {}   # body -> body_jacobian at the current kinematics
         self._jacr = np.zeros((3, m.nv))
         self._jacs = np.zeros((len(self.sites), 3, m.nv))
         self.timers = {"kinematics": 0.0, "distances": 0.0}
@@ -254,6 +255,7 @@ class SceneModel:
 
         t0 = time.perf_counter()
         self.d.qpos[self.qadr] = q
+        self._body_jac = {}
         mujoco.mj_kinematics(self.m, self.d)
         if self.pin is not None:
             self.pin.forward(q)
@@ -284,11 +286,17 @@ class SceneModel:
 
     def body_jacobian(self, body: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(origin (3,), Jp (3, n), Jr (3, n)): linear Jacobian of the body frame origin and
-        angular Jacobian, world-aligned, for the variables."""
-        if self.pin is not None:
-            return self.pin.body_jacobian(int(body))
-        mujoco.mj_jacBody(self.m, self.d, self._jacp, self._jacr, int(body))
-        return self.d.xpos[body].copy(), self._jacp[:, self.dadr].copy(), self._jacr[:, self.dadr].copy()
+        angular Jacobian, world-aligned, for the variables (cached until the next ``forward``; read only)."""
+        cache = self._body_jac
+        out = cache.get(int(body))
+        if out is None:
+            if self.pin is not None:
+                out = self.pin.body_jacobian(int(body))
+            else:
+                mujoco.mj_jacBody(self.m, self.d, self._jacp, self._jacr, int(body))
+                out = self.d.xpos[body].copy(), self._jacp[:, self.dadr].copy(), self._jacr[:, self.dadr].copy()
+            cache[int(body)] = out
+        return out
 
     def palm_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return self.d.xpos[self.palm].copy(), self.d.xquat[self.palm].copy()
@@ -398,15 +406,14 @@ class SceneModel:
     def geom_motion_bounds(self, dq: np.ndarray) -> np.ndarray:
         """(hand geoms,) upper bounds on how far any point of each hand geom moves under the
         linearised step dq: |Jp dq| + |Jr dq| (|geom centre - body origin| + geom bounding radius)."""
-        out = np.empty(len(self.hand_geoms))
         bodies = self.m.geom_bodyid[self.hand_geoms]
-        for b in np.unique(bodies):
-            sel = np.nonzero(bodies == b)[0]
-            origin, Jp, Jr = self.body_jacobian(int(b))
-            g = self.hand_geoms[sel]
-            rho = np.linalg.norm(self.d.geom_xpos[g] - origin, axis=1) + self.m.geom_rbound[g]
-            out[sel] = np.linalg.norm(Jp @ dq) + np.linalg.norm(Jr @ dq) * rho
-        return out
+        ub, inv = np.unique(bodies, return_inverse=True)
+        jac = [self.body_jacobian(int(b)) for b in ub]
+        origin = np.array([j[0] for j in jac])
+        vp = np.linalg.norm(np.array([j[1] for j in jac]) @ dq, axis=1)
+        vr = np.linalg.norm(np.array([j[2] for j in jac]) @ dq, axis=1)
+        rho = np.linalg.norm(self.d.geom_xpos[self.hand_geoms] - origin[inv], axis=1) + self.m.geom_rbound[self.hand_geoms]
+        return vp[inv] + vr[inv] * rho
 
     def point_object_distances(self, points: np.ndarray, radius: float, cap: float) -> np.ndarray:
         """(P,) signed distance [m] from spheres of ``radius`` at ``points`` to the object's
