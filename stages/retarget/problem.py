@@ -176,9 +176,9 @@ class NonPenetration:
 
 @dataclass
 class QP:
-    P: sp.csc_matrix
+    P: np.ndarray                  # dense (n x n; tiny here: sparse containers cost more than they save)
     c: np.ndarray
-    G: sp.csc_matrix | None
+    G: np.ndarray | None
     h: np.ndarray | None
     lb: np.ndarray
     ub: np.ndarray
@@ -221,7 +221,7 @@ def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.
             G = h = None
     # the QP's objective is scaled to a unit largest curvature (same minimiser, better conditioned ADMM)
     scale = 1.0 / max(float(np.max(np.diag(H))), 1e-12)
-    return QP(sp.csc_matrix(H * scale), c * scale, None if G is None else sp.csc_matrix(G), h, lb, ub,
+    return QP(H * scale, c * scale, G, h, lb, ub,
               float(r @ r), scale)
 
 
@@ -257,7 +257,7 @@ def solve_qp(qp: QP, settings: dict | None = None, solver: str = "osqp") -> np.n
     kw.update(settings or {})
     try:
         if solver != "osqp":  # dense active-set backends take dense matrices
-            x = qpsolvers.solve_qp(qp.P.toarray(), qp.c, None if qp.G is None else qp.G.toarray(), qp.h,
+            x = qpsolvers.solve_qp(np.asarray(qp.P), qp.c, qp.G, qp.h,
                                    lb=qp.lb, ub=qp.ub, solver=solver, **kw)
         else:
             x = _osqp(qp, kw)
