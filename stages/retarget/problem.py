@@ -9,7 +9,7 @@ Each QP is in the step dq (q_new = q + dq):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import osqp
@@ -29,6 +29,17 @@ class Linearization:
     keypoint_jac: np.ndarray       # (K, 3, n)
     contacts: Contacts | None = None       # hand/environment pairs at q (non-penetration, contact task)
     lower_bounds: np.ndarray | None = None  # (hand geoms, env geoms) broadphase bounds at q (lazy rows)
+    residuals: dict = field(default_factory=dict, repr=False, compare=False)  # id(task) -> (task, residual)
+
+
+def task_residual(task, lin: Linearization) -> np.ndarray:
+    """task.residual(lin), computed once per (task, linearisation): the SQP's cost check and the
+    next QP both need it at the same iterate."""
+    hit = lin.residuals.get(id(task))
+    if hit is None or hit[0] is not task:
+        hit = (task, task.residual(lin))
+        lin.residuals[id(task)] = hit
+    return hit[1]
 
 
 class LaplacianTask:
@@ -193,7 +204,7 @@ class QP:
 def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.0) -> QP:
     """Stack task residuals/Jacobians into 0.5 dq^T P dq + c^T dq, intersect the box constraints
     and stack the inequality rows."""
-    rs = [t.residual(lin) for t in tasks]
+    rs = [task_residual(t, lin) for t in tasks]
     Js = [t.jacobian(lin) for t in tasks]
     r, J = np.concatenate(rs), np.vstack(Js)
     n = J.shape[1]

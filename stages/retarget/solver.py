@@ -23,6 +23,7 @@ from .problem import (
     VelocityLimit,
     build_qp,
     solve_qp,
+    task_residual,
 )
 
 SOLVED, ITERATION_LIMIT, QP_FAILED, BASELINE = 0, 1, 2, 3
@@ -202,7 +203,7 @@ class InteractionMeshRetargeter:
 
     @staticmethod
     def cost(tasks, lin: Linearization) -> float:
-        return float(sum(np.sum(t.residual(lin) ** 2) for t in tasks))
+        return float(sum(np.sum(task_residual(t, lin) ** 2) for t in tasks))
 
     def solve_step(self, lin: Linearization, tasks, boxes) -> tuple[object, np.ndarray | None]:
         """One QP (model state at lin.q). With ``eager_margin`` the non-penetration rows of the pairs
