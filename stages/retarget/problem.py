@@ -204,13 +204,20 @@ class QP:
 def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.0) -> QP:
     """Stack task residuals/Jacobians into 0.5 dq^T P dq + c^T dq, intersect the box constraints
     and stack the inequality rows."""
-    rs = [task_residual(t, lin) for t in tasks]
-    Js = [t.jacobian(lin) for t in tasks]
-    r, J = np.concatenate(rs), np.vstack(Js)
-    n = J.shape[1]
-    H = 2.0 * (J.T @ J)
-    H[np.diag_indices(n)] += 2.0 * damping
-    c = 2.0 * (J.T @ r)
+    key = ("cost model", tuple(id(t) for t in tasks), damping)
+    hit = lin.residuals.get(key)
+    if hit is None or any(a is not b for a, b in zip(hit[0], tasks, strict=True)):
+        # the tasks' Gauss-Newton model at lin, shared by every QP at this iterate (a rejected
+        # step's retry, lazily extended rows): only the boxes and inequalities change there
+        rs = [task_residual(t, lin) for t in tasks]
+        Js = [t.jacobian(lin) for t in tasks]
+        r, J = np.concatenate(rs), np.vstack(Js)
+        H = 2.0 * (J.T @ J)
+        H[np.diag_indices(J.shape[1])] += 2.0 * damping
+        hit = (tuple(tasks), H, 2.0 * (J.T @ r), float(r @ r))
+        lin.residuals[key] = hit
+    _, H, c, rr = hit
+    n = len(c)
     lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
     for b in boxes:
         lo, hi = b.bounds(lin.q)
@@ -232,8 +239,7 @@ def build_qp(lin: Linearization, tasks, boxes, inequalities, damping: float = 0.
             G = h = None
     # the QP's objective is scaled to a unit largest curvature (same minimiser, better conditioned ADMM)
     scale = 1.0 / max(float(np.max(np.diag(H))), 1e-12)
-    return QP(H * scale, c * scale, G, h, lb, ub,
-              float(r @ r), scale)
+    return QP(H * scale, c * scale, G, h, lb, ub, rr, scale)
 
 
 OSQP_SETTINGS = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, polishing=False, verbose=False, raise_error=False)
