@@ -108,17 +108,12 @@ def load_config(task: str, hand: str, path: str | Path | None = None) -> ConfigD
     c = default_config(task, hand)
     p = Path(path) if path is not None else CONFIG_DIR / f"{task}-{hand}.yaml"
     if p.exists():
-        import yaml  # only when overrides exist (the GPU image may lack pyyaml)
-
+        # only when overrides exist (the GPU image may lack pyyaml)
         from stages.common.errors import InputError
+        from stages.common.yaml_file import read_yaml_mapping
 
         try:
-            over = yaml.safe_load(p.read_text()) or {}
-            if not isinstance(over, dict):
-                raise InputError(p, None, "expected a mapping of config keys to override")
-            c = apply_overrides(c, over)
-        except yaml.YAMLError as e:
-            raise InputError(p, None, f"is not valid YAML ({str(e).splitlines()[0]})") from None
+            c = apply_overrides(c, read_yaml_mapping(p, empty_ok=True))
         except KeyError as e:
             raise InputError(p, None, str(e.args[0])) from None
     return c

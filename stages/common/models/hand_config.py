@@ -30,10 +30,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from stages.common.errors import InputError
 from stages.common.keypoints import OPENPOSE_NAMES
+from stages.common.yaml_file import read_yaml_mapping
 
 HANDS_DIR = Path(__file__).resolve().parents[3] / "assets" / "hands"
 REQUIRED = ("name", "mjcf", "palm_body", "joints", "actuators", "default_pose", "keypoints",
@@ -173,19 +173,6 @@ def _check_name(name, valid, source, fld, kind) -> str:
         kinds = _PLURAL.get(kind, kind + "s")
         raise InputError(source, fld, f"{kind} '{name}' not in the model; valid {kinds}: {_choices(valid)}")
     return name
-
-
-def read_yaml_mapping(path: Path) -> dict:
-    """A YAML file whose top level is a mapping; any problem -> one-line InputError."""
-    if not Path(path).is_file():
-        raise InputError(path, None, "file not found")
-    try:
-        raw = yaml.safe_load(Path(path).read_text())
-    except yaml.YAMLError as e:
-        raise InputError(path, None, f"not valid YAML: {str(e).splitlines()[0]}") from None
-    if not isinstance(raw, dict):
-        raise InputError(path, None, "expected a mapping at the top level")
-    return raw
 
 
 def _keyed(value, required, allowed, source, fld) -> dict:

@@ -42,7 +42,8 @@ import mujoco
 import numpy as np
 
 from stages.common.errors import InputError
-from stages.common.models.hand_config import HandConfig, read_yaml_mapping
+from stages.common.models.hand_config import HandConfig
+from stages.common.yaml_file import read_yaml_mapping
 
 COLLISION_BITS = {"hand": 1, "object": 2, "world": 4, "fingertip": 8}
 HAND_CONTYPE, HAND_CONAFFINITY = 1, 2 | 4

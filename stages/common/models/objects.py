@@ -32,6 +32,7 @@ import yaml
 
 from stages.common.errors import InputError
 from stages.common.geometry import mat_to_quat, quat_mul, quat_rotate, quat_to_mat
+from stages.common.yaml_file import read_yaml_mapping
 
 ASSET_DIR = Path(__file__).resolve().parents[3] / "assets" / "objects"
 TASKS = ("scissors", "screwdriver")
@@ -207,12 +208,7 @@ def load_object(task: str | Path, scale: float = 1.0) -> ObjectModel:
         raise InputError(src, None, "object file not found")
     if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
         raise InputError(src, "scale", f"expected a positive number, got {scale!r}")
-    try:
-        doc = yaml.safe_load(src.read_text())
-    except yaml.YAMLError as e:
-        raise InputError(src, None, f"not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(doc, dict):
-        raise InputError(src, None, "expected a mapping at the top level")
+    doc = read_yaml_mapping(src)
     name = _need(doc, "name", src, "", str)
     s = float(scale)
     parts_doc = _need(doc, "parts", src, "", list)

@@ -1,0 +1,26 @@
+"""Reading the YAML files users edit (hand configs, object files, env overrides)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from .errors import InputError
+
+
+def read_yaml_mapping(path: str | Path, empty_ok: bool = False) -> dict:
+    """A YAML file whose top level is a mapping; any problem -> one-line InputError naming the file.
+    With ``empty_ok`` an empty file reads as ``{}``."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, None, "file not found")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise InputError(path, None, f"not valid YAML: {str(e).splitlines()[0]}") from None
+    if raw is None and empty_ok:
+        return {}
+    if not isinstance(raw, dict):
+        raise InputError(path, None, "expected a mapping at the top level")
+    return raw
