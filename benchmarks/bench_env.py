@@ -31,9 +31,44 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache"))
 PAIRS = ("scissors-leap", "screwdriver-leap", "scissors-wuji", "screwdriver-wuji")
 
 
-def bench_pair(pair: str, runs: Path, num_envs: int, steps: int, repeats: int, randomize: bool = True) -> dict:
+def strong(tree):
+    """Leaves as strongly typed arrays, so that a program compiled for them also takes its own
+    outputs (scan carries come back strongly typed)."""
     import jax
     import jax.numpy as jnp
+
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
+
+
+def apply_overrides(cfg, overrides: list[str]) -> dict:
+    """``KEY=VALUE`` (dotted config path, Python literal value) applied to ``cfg``; returns them."""
+    import ast
+
+    applied = {}
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise SystemExit(f"error: --set '{item}': expected KEY=VALUE, e.g. sim.solver_iterations=2")
+        try:
+            val = ast.literal_eval(raw)
+        except (ValueError, SyntaxError):
+            val = raw
+        *parents, leaf = key.split(".")
+        node = cfg
+        for name in parents:
+            node = node[name]
+        if leaf not in node:
+            raise SystemExit(f"error: --set '{item}': the env config has no key '{key}'")
+        node[leaf] = val
+        applied[key] = val
+    return applied
+
+
+def bench_pair(pair: str, runs: Path, num_envs: int, steps: int, repeats: int, randomize: bool = True,
+               overrides: list[str] = ()) -> dict:
+    import jax
+    import jax.numpy as jnp
+    from gpu_lock import exclusive_accelerator
 
     from stages.env.config import default_config
     from stages.env.tracking import make_env, wrap_for_training
@@ -42,6 +77,7 @@ def bench_pair(pair: str, runs: Path, num_envs: int, steps: int, repeats: int, r
     cfg = default_config(task, hand)
     cfg.randomize.enabled = randomize
     cfg.curriculum.time_scale = 0.0  # full gravity and pushes from the first step (the hardest physics)
+    applied = apply_overrides(cfg, list(overrides))
     scene = runs / pair / "scene.xml"
     ref = runs / pair / "reference.npz"
     t0 = time.perf_counter()
@@ -51,44 +87,75 @@ def bench_pair(pair: str, runs: Path, num_envs: int, steps: int, repeats: int, r
     wenv = wrap_for_training(env)
     nu = env.action_size
 
-    @jax.jit
     def rollout(state, key):
         def body(carry, k):
             s = carry
             a = jax.random.uniform(k, (num_envs, nu), minval=-1.0, maxval=1.0)
             s = wenv.step(s, a)
-            return s, (s.reward.mean(), s.done.mean())
+            return s, (s.reward.mean(), s.done.mean(), s.metrics["term/nan"].mean(), s.metrics["keypoint_error"].mean())
 
         keys = jax.random.split(key, steps)
         return jax.lax.scan(body, state, keys)
 
-    reset = jax.jit(wenv.reset)
+    # compile ahead of time, outside the accelerator lock (other benchmarks may be executing)
+    keys0 = jax.random.split(jax.random.PRNGKey(0), num_envs)
     t0 = time.perf_counter()
-    state = reset(jax.random.split(jax.random.PRNGKey(0), num_envs))
-    jax.block_until_ready(state.obs)
-    reset_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, (r, d) = rollout(state, jax.random.PRNGKey(1))
-    jax.block_until_ready(r)
+    reset = jax.jit(wenv.reset).lower(keys0).compile()
+    state_aval = jax.eval_shape(wenv.reset, keys0)
+    state_proto = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), state_aval)
+    run = jax.jit(rollout).lower(strong(state_proto), jax.random.PRNGKey(1)).compile()
     compile_s = time.perf_counter() - t0
-    times = []
-    for i in range(repeats):
+    with exclusive_accelerator() as waited_s:
         t0 = time.perf_counter()
-        state, (r, d) = rollout(state, jax.random.PRNGKey(2 + i))
+        state = strong(reset(keys0))
+        jax.block_until_ready(state.obs)
+        reset_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        state, (r, d, nan, kerr) = run(state, jax.random.PRNGKey(1))
         jax.block_until_ready(r)
-        times.append(time.perf_counter() - t0)
+        first_s = time.perf_counter() - t0
+        times = []
+        for i in range(repeats):
+            t0 = time.perf_counter()
+            state, (r, d, nan, kerr) = run(state, jax.random.PRNGKey(2 + i))
+            jax.block_until_ready(r)
+            times.append(time.perf_counter() - t0)
     best = min(times)
     m = env.mj_model
     return {
         "pair": pair, "num_envs": num_envs, "steps_per_rollout": steps, "repeats": repeats,
-        "policy_steps_per_s": num_envs * steps / best, "policy_steps_per_s_median": num_envs * steps / sorted(times)[len(times) // 2],
+        "policy_steps_per_s": num_envs * steps / best,
+        "policy_steps_per_s_median": num_envs * steps / sorted(times)[len(times) // 2],
         "physics_steps_per_s": num_envs * steps * cfg.sim.decimation / best,
-        "rollout_s": times, "build_s": build_s, "reset_compile_s": reset_s, "first_rollout_s": compile_s,
+        "rollout_s": times, "build_s": build_s, "compile_s": compile_s, "reset_s": reset_s,
+        "first_rollout_s": first_s, "lock_wait_s": waited_s, "overrides": applied,
         "randomize": randomize, "reference": str(ref) if ref.exists() else "synthetic (scene default pose)",
         "nq": m.nq, "nv": m.nv, "nu": m.nu, "ngeom": m.ngeom,
         "mean_reward": float(jnp.mean(r)), "done_fraction": float(jnp.mean(d)),
+        "nan_termination_fraction": float(jnp.mean(nan)), "mean_keypoint_error_m": float(jnp.mean(kerr)),
         "solver_iterations": int(m.opt.iterations), "ls_iterations": int(m.opt.ls_iterations),
+        "simplify_collisions": bool(cfg.sim.simplify_collisions),
     }
+
+
+def write_results(out: Path, doc: dict, rows: list[dict]) -> None:
+    """Merge ``rows`` into ``out`` (same device only): a row replaces the earlier one of the same
+    pair, tag and env count, so separate runs (a pair at a time, tuning variants) add up."""
+    old_rows = []
+    if out.exists():
+        try:
+            old = json.loads(out.read_text())
+            if old.get("device") == doc["device"]:
+                old_rows = old.get("results", [])
+        except json.JSONDecodeError:
+            pass
+    key = lambda r: (r["pair"], r.get("tag", "default"), r["num_envs"])  # noqa: E731
+    new_keys = {key(r) for r in rows}
+    doc = dict(doc, results=[r for r in old_rows if key(r) not in new_keys] + rows)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    tmp.replace(out)
 
 
 def main(argv=None):
@@ -99,6 +166,9 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=None, help="policy steps per timed rollout")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-randomize", action="store_true")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="env config override, e.g. sim.solver_iterations=2 (repeatable)")
+    ap.add_argument("--tag", default="default", help="name of this variant in the results file")
     ap.add_argument("--quick", action="store_true", help="CPU smoke run: 4 envs, 4 steps, scissors-leap")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
@@ -112,27 +182,28 @@ def main(argv=None):
     repeats = 1 if args.quick else args.repeats
     dev = jax.devices()[0]
     kind = dev.device_kind
-    results = []
-    for p in pairs:
-        r = bench_pair(p, args.runs, num_envs, steps, repeats, randomize=not args.no_randomize)
-        print(f"{p:18s} {r['policy_steps_per_s']:12,.0f} policy steps/s  ({num_envs} envs, {kind}; "
-              f"compile {r['first_rollout_s']:.0f} s)", flush=True)
-        results.append(r)
     slug = re.sub(r"[^A-Za-z0-9]+", "_", kind).strip("_").lower() + ("_quick" if args.quick else "")
     out = args.out or ROOT / "benchmarks" / "results" / f"env_{slug}.json"
-    doc = {"benchmark": "env policy steps/s (brax Vmap+Episode+AutoReset wrappers, random actions in [-1, 1])",
+    doc = {"benchmark": "env policy steps/s (Vmap+Episode+SelfReset wrappers, random actions in [-1, 1])",
            "device": kind, "platform": dev.platform, "jax": jax.__version__, "python": platform.python_version(),
-           "target": ">= 100,000 policy steps/s at 4096 envs for the LEAP pairs on one H100", "results": results}
+           "target": ">= 100,000 policy steps/s at 4096 envs for the LEAP pairs on one H100"}
     try:
         import mujoco
 
         doc["mujoco"] = mujoco.__version__
     except Exception:  # pragma: no cover
         pass
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(doc, indent=1) + "\n")
+    results = []
+    for p in pairs:
+        r = bench_pair(p, args.runs, num_envs, steps, repeats, randomize=not args.no_randomize,
+                       overrides=args.overrides)
+        r["tag"] = args.tag
+        print(f"{p:18s} {args.tag:12s} {r['policy_steps_per_s']:12,.0f} policy steps/s  ({num_envs} envs, {kind}; "
+              f"compile {r['compile_s']:.0f} s, NaN terminations {r['nan_termination_fraction']:.2e})", flush=True)
+        results.append(r)
+        write_results(out, doc, results)  # after every pair: a run cut short keeps what it measured
     print(f"wrote {out}")
-    return doc
+    return dict(doc, results=results)
 
 
 if __name__ == "__main__":

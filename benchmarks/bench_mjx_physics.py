@@ -125,26 +125,31 @@ def bench_scene(m, batches, steps, seed=0):
         (dd, ctrl), _ = jax.lax.scan(one, (dd, ctrl), jax.random.split(key, steps))
         return dd, ctrl
 
+    from gpu_lock import exclusive_accelerator
+
+    def strong(tree):  # strongly typed leaves: the compiled program then also takes its own outputs
+        return jax.tree_util.tree_map(lambda x: jp.asarray(x, dtype=jp.asarray(x).dtype), tree)
+
     rows = []
     for B in batches:
-        batched = jax.jit(jax.vmap(rollout))
         keys = jax.random.split(jax.random.PRNGKey(seed), B)
         noise = jax.random.normal(jax.random.PRNGKey(seed + 1), (B, m.nu)) * 0.01
-        dB = jax.tree_util.tree_map(lambda x, B=B: jp.broadcast_to(x, (B,) + x.shape), d0)
-        cB = jp.clip(c0[None] + noise, lo_j, hi_j)
+        dB = strong(jax.tree_util.tree_map(lambda x, B=B: jp.broadcast_to(x, (B,) + x.shape), d0))
+        cB = strong(jp.clip(c0[None] + noise, lo_j, hi_j))
+        # compiled ahead of time outside the accelerator lock (another benchmark may be executing)
         t0 = time.perf_counter()
-        dB, cB = batched(dB, cB, keys)
-        jax.block_until_ready(dB.qpos)
-        t_warm = time.perf_counter() - t0
-        # the outputs may differ from the inputs in weak types: one more call on them compiles the
-        # variant that the timed call (same input types) then reuses
-        dB, cB = batched(dB, cB, jax.random.split(jax.random.PRNGKey(seed + 3), B))
-        jax.block_until_ready(dB.qpos)
-        keys = jax.random.split(jax.random.PRNGKey(seed + 2), B)
-        t0 = time.perf_counter()
-        dB, cB = batched(dB, cB, keys)
-        jax.block_until_ready(dB.qpos)
-        dt = time.perf_counter() - t0
+        batched = jax.jit(jax.vmap(rollout)).lower(dB, cB, keys).compile()
+        t_compile = time.perf_counter() - t0
+        with exclusive_accelerator():
+            t0 = time.perf_counter()
+            dB, cB = batched(dB, cB, keys)  # warm-up: also brings the hand into contact
+            jax.block_until_ready(dB.qpos)
+            t_warm = t_compile + time.perf_counter() - t0
+            keys = jax.random.split(jax.random.PRNGKey(seed + 2), B)
+            t0 = time.perf_counter()
+            dB, cB = batched(dB, cB, keys)
+            jax.block_until_ready(dB.qpos)
+            dt = time.perf_counter() - t0
         qpos = np.asarray(dB.qpos)
         dist = np.asarray(dB._impl.contact.dist) if hasattr(dB, "_impl") else np.zeros(1)
         rows.append(dict(batch=B, steps=steps, seconds=dt, env_steps_per_s=B * steps / dt,
