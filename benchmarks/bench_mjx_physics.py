@@ -167,6 +167,8 @@ def main(argv=None):
     ap.add_argument("--batches", default="1,1024,4096", help="comma-separated parallel env counts")
     ap.add_argument("--steps", type=int, default=200, help="physics steps per timed call")
     ap.add_argument("--quick", action="store_true", help="CPU smoke run: 2 envs, 5 steps")
+    ap.add_argument("--matmul-precision", default=None,
+                    help="JAX default matmul precision, e.g. float32 (default: JAX's, TF32 on recent NVIDIA GPUs)")
     ap.add_argument("--fresh", action="store_true", help="replace the JSON instead of merging scenes into it")
     ap.add_argument("--out", type=Path, default=None, help="JSON output (default benchmarks/results/mjx_physics_<device>.json)")
     args = ap.parse_args(argv)
@@ -175,6 +177,9 @@ def main(argv=None):
     import jax
     import mujoco
     from mujoco import mjx  # noqa: F401  (fail early if MJX is missing)
+
+    if args.matmul_precision:
+        jax.config.update("jax_default_matmul_precision", args.matmul_precision)
 
     batches = [2] if args.quick else [int(b) for b in args.batches.split(",")]
     steps = 5 if args.quick else args.steps
@@ -187,7 +192,8 @@ def main(argv=None):
     print(f"device: {kind} ({dev.platform}), jax {jax.__version__}, mujoco {mujoco.__version__}")
     results = {"device_kind": kind, "platform": dev.platform, "num_devices": jax.device_count(),
                "jax": jax.__version__, "mujoco": mujoco.__version__, "host": platform.node(),
-               "steps_per_call": steps, "quick": bool(args.quick), "scenes": {}}
+               "steps_per_call": steps, "quick": bool(args.quick),
+               "matmul_precision": args.matmul_precision or "jax default", "scenes": {}}
     out = args.out or RESULTS / f"mjx_physics_{re.sub(r'[^A-Za-z0-9]+', '_', kind).strip('_').lower()}{'_quick' if args.quick else ''}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.exists() and not args.fresh:

@@ -54,6 +54,9 @@ def default_config(task: str, hand: str) -> ConfigDict:
         solver_iterations=4, ls_iterations=8,  # MJX solver budget per substep
         # custom numerics bounding MJX collision work per geom-type group; None keeps the scene's
         max_contact_points=None, max_geom_pairs=None,
+        # JAX matmul precision inside reset/step ('float32', 'tensorfloat32', ...; None: JAX's default,
+        # which is TF32 for float32 on recent NVIDIA GPUs)
+        matmul_precision=None,
         simplify_collisions=False,  # True: only robot-object, robot-table, object-table pairs collide
         # targets of unlimited hinges (the wrist rotations) are not clamped to the actuator's
         # ctrlrange: retargeted wrist angles leave [-pi, pi] (e.g. ry = -7.6 rad)

@@ -23,6 +23,7 @@ The curriculum counter ``info['counter']`` counts control steps per env and surv
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import jax
@@ -206,8 +207,15 @@ class TrackingEnv(Env):
         return s, suc.screwdriver_succeeded(s, c.screwdriver_spin)
 
     # ------------------------------------------------------------------ reset
+    def _matmul_precision(self):
+        """``cfg.sim.matmul_precision`` for everything traced in reset/step: float32 matmuls are
+        TF32 on recent NVIDIA GPUs by default, too coarse for the constraint solver."""
+        p = self.cfg.sim.get("matmul_precision")
+        return jax.default_matmul_precision(p) if p else contextlib.nullcontext()
+
     def reset(self, rng: jax.Array) -> State:
-        data, obs, info, metrics = self._reset_episode(rng, jnp.zeros((), jnp.int32))
+        with self._matmul_precision():
+            data, obs, info, metrics = self._reset_episode(rng, jnp.zeros((), jnp.int32))
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
     def _reset_episode(self, rng, counter):
@@ -309,6 +317,10 @@ class TrackingEnv(Env):
 
     # ------------------------------------------------------------------ step
     def step(self, state: State, action: jax.Array) -> State:
+        with self._matmul_precision():
+            return self._step(state, action)
+
+    def _step(self, state: State, action: jax.Array) -> State:
         cfg = self.cfg
         L = self.layout
         info = dict(state.info)
