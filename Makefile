@@ -38,6 +38,7 @@ help:
 	@echo "make bench                          CPU benchmarks (tables + JSON in benchmarks/results/)"
 	@echo "make render TASK=scissors HAND=leap runs/<task>-<hand>/reference.mp4 + .png (RENDER_OPTS=\"--track\")"
 	@echo "make bench-gpu                      MJX physics and env throughput (on a GPU machine)"
+	@echo "make train TASK=scissors HAND=leap  residual PPO (GPU) -> runs/<task>-<hand>/policy/ (TRAIN_OPTS=...)"
 
 setup:
 	$(PYTHON) -m venv $(VENV)
@@ -69,6 +70,14 @@ render: $(RUN)/reference.mp4
 
 $(RUN)/reference.mp4: $(RUN)/reference.npz $(call stage_src,render)
 	$(BIN)/regrind-render $< --out $@ --force $(RENDER_OPTS)
+
+# residual PPO on a GPU (not part of `all`): runs/<task>-<hand>/policy/{policy.npz,metrics.jsonl,training.png}
+TRAIN_OPTS ?=
+.PHONY: train
+train: $(RUN)/policy/policy.npz
+
+$(RUN)/policy/policy.npz: $(RUN)/reference.npz $(RUN)/scene.xml
+	$(BIN)/regrind-train $< --scene $(RUN)/scene.xml --out $(RUN)/policy --seed $(SEED) --force $(TRAIN_OPTS)
 
 test:
 	$(BIN)/python -m pytest -n 2 --dist loadfile -q

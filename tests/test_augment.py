@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from reference_helpers import write_still_reference as _write_reference
 
 from stages.common.geometry import axis_angle_to_quat, quat_angle, quat_mul, quat_to_mat, rot_z
 from stages.env import augmentation as aug
@@ -130,31 +131,6 @@ def test_wrist_joints_reproduce_augmented_palm_pose(leap_scene):
         np.testing.assert_allclose(np.asarray(out["qpos"])[oa:oa + 3], qpos[oa:oa + 3] + np.asarray(off.dp), atol=1e-6)
         # continuity: the joints stay next to the reference's (no 2 pi jumps, no Euler branch flip)
         assert np.abs(np.asarray(out["qpos"])[3:6] - qpos[3:6]).max() < 1.2
-
-
-def _write_reference(path, scene, T=90):
-    """A schema-valid reference.npz: a still pose with the object lifted along a line."""
-    from stages.common.artifacts import provenance, write_npz
-    from stages.env.reference import scene_layout, synthetic_reference
-
-    m = scene.mj_model()
-    L = scene_layout(m, scene.cfg.palm_body)
-    arrays, meta = synthetic_reference(m, L, num_frames=T, qpos=scene.default_qpos())
-    meta.update(pickup_index=T // 3, use_index=2 * T // 3)
-    arrays["object_pos"] = arrays["object_pos"] + np.linspace(0, 1, T)[:, None] * [0.0, 0.0, 0.1]
-    arrays["object_keypoints"] = arrays["object_keypoints"] + np.linspace(0, 1, T)[:, None, None] * [0.0, 0.0, 0.1]
-    arrays["qpos"][:, L.object_qadr:L.object_qadr + 3] = arrays["object_pos"]
-    K = len(scene.cfg.keypoints)
-    arrays.update({
-        "robot_keypoints": np.zeros((T, K, 3)), "human_keypoints": np.zeros((T, K, 3)),
-        "status": np.zeros(T, np.int64), "flagged": np.zeros(T, bool), "objective": np.zeros(T),
-        "laplacian_energy": np.zeros(T), "max_penetration": np.zeros(T), "iterations": np.ones(T, np.int64),
-        "solve_time": np.zeros(T),
-    })
-    meta.update({"task": "scissors", "hand": "leap", "method": "ik", "object_scale": scene.object_scale,
-                 "joint_names": list(scene.joint_names), "keypoint_names": [k.human for k in scene.cfg.keypoints]})
-    write_npz(path, "reference", arrays, provenance("test", {}, [], 0), meta)
-    return arrays, meta
 
 
 def test_cli_writes_samples_and_plot_deterministically(tmp_path, leap_scene):

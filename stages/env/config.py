@@ -96,6 +96,7 @@ def default_config(task: str, hand: str) -> ConfigDict:
     ), type_safe=False)
     c.curriculum = ConfigDict(dict(
         time_scale=1.0,  # thresholds x time_scale (< 1: faster ramps)
+        start_counter=0,  # the counter's value at the first reset (a resumed run continues the ramps)
         gravity_steps=list(curriculum.GRAVITY_STEPS), gravity_min=list(curriculum.GRAVITY_MIN),
         gravity_max=list(curriculum.GRAVITY_MAX),
         push_start=130_000, push_full=170_000, push_lin_vel=0.5, push_ang_vel=1.0, push_interval=[1.0, 5.0],

@@ -215,7 +215,8 @@ class TrackingEnv(Env):
 
     def reset(self, rng: jax.Array) -> State:
         with self._matmul_precision():
-            data, obs, info, metrics = self._reset_episode(rng, jnp.zeros((), jnp.int32))
+            start = jnp.asarray(self.cfg.curriculum.get("start_counter", 0), jnp.int32)  # > 0 on a resumed run
+            data, obs, info, metrics = self._reset_episode(rng, start)
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
     def _reset_episode(self, rng, counter):
@@ -280,7 +281,7 @@ class TrackingEnv(Env):
 
     def _zero_metrics(self):
         z = jnp.zeros(())
-        names = ["keypoint_error", "success", "terminated", "demo_end", "fingertip_table_force", "gravity",
+        names = ["keypoint_error", "success", "success_at_end", "terminated", "demo_end", "fingertip_table_force", "gravity",
                  "push_scale"] + [f"reward/{k}" for k in self.cfg.reward.terms] + [f"term/{k}" for k in TERMINATIONS]
         return {k: z for k in names}
 
@@ -391,6 +392,9 @@ class TrackingEnv(Env):
         obs, info = self._observe(data, info, k_obs, f)
         metrics = dict(state.metrics)
         metrics.update({"keypoint_error": errs["object_keypoints"], "success": succ.astype(jnp.float32),
+                        # the episode's verdict, on its last step only: summed over an episode it
+                        # is 1 for a success (brax's evaluator reports it as a success rate)
+                        "success_at_end": (succ & done).astype(jnp.float32),
                         "terminated": terminated.astype(jnp.float32), "demo_end": demo_end.astype(jnp.float32),
                         "fingertip_table_force": force, "gravity": -info["gravity"][2], "push_scale": pscale})
         metrics.update({f"reward/{k}": v for k, v in terms.items()})

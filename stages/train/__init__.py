@@ -1,0 +1,1 @@
+"""regrind-train: residual PPO (brax) in the MJX tracking env; writes the policy bundle."""

@@ -1,0 +1,66 @@
+"""regrind-train reference.npz --out policy/ [--scene scene.xml] [--env-config F] [--ppo-config F]
+[--num-timesteps N] [--num-envs N] [--resume policy.npz] [--seed 0] [--force]"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from stages.common.artifacts import check_output, read_npz
+from stages.common.cli import Command, force_option, run_cli, seed_option
+from stages.common.errors import InputError
+
+
+@click.command(cls=Command)
+@click.argument("reference", type=click.Path(path_type=Path))
+@click.option("--out", type=click.Path(path_type=Path), required=True,
+              help="output folder: policy.npz, metrics.jsonl, training.png")
+@click.option("--scene", type=click.Path(path_type=Path), default=None,
+              help="scene MJCF (default: scene.xml beside the reference, else built from task/hand)")
+@click.option("--env-config", type=click.Path(path_type=Path), default=None,
+              help="YAML overrides of the env config (default: stages/env/configs/<task>-<hand>.yaml if present)")
+@click.option("--ppo-config", type=click.Path(path_type=Path), default=None,
+              help="YAML overrides of the PPO config (default: stages/train/configs/<task>-<hand>.yaml if present)")
+@click.option("--num-timesteps", type=int, default=None, help="transitions to train on, summed over envs")
+@click.option("--num-envs", type=int, default=None, help="parallel envs")
+@click.option("--num-evals", type=int, default=None, help="evaluations (and checkpoints), the first before training")
+@click.option("--resume", type=click.Path(path_type=Path), default=None,
+              help="a policy.npz to continue from (its network, normaliser and value function)")
+@seed_option
+@force_option
+@run_cli
+def main(reference: Path, out: Path, scene: Path | None, env_config: Path | None, ppo_config: Path | None,
+         num_timesteps: int | None, num_envs: int | None, num_evals: int | None, resume: Path | None, seed: int,
+         force: bool):
+    """Train a residual PPO policy that tracks REFERENCE's object keypoints in the MJX env."""
+    from stages.common.policy import read_policy
+    from stages.env.config import load_config
+
+    from .config import check_ppo_config, load_ppo_config
+    from .train import plot_history, train_policy
+
+    if out.exists() and not out.is_dir():
+        raise InputError(out, None, "exists and is not a folder (--out is the output folder)")
+    policy_path = out / "policy.npz"
+    check_output(policy_path, force, ".npz", inputs=[reference] + ([resume] if resume else []))
+    check_output(out / "training.png", force)
+    meta = read_npz(reference, "reference").meta
+    task, hand = meta["task"], meta["hand"]
+    if scene is None and (reference.parent / "scene.xml").is_file():
+        scene = reference.parent / "scene.xml"
+    if scene is not None and not scene.is_file():
+        raise InputError(scene, None, "does not exist or is not a file (a scene MJCF .xml)")
+    env_cfg = load_config(task, hand, env_config)
+    ppo_cfg = load_ppo_config(task, hand, ppo_config)
+    for key, val in (("num_timesteps", num_timesteps), ("num_envs", num_envs), ("num_evals", num_evals)):
+        if val is not None:
+            ppo_cfg[key] = val
+    check_ppo_config(ppo_cfg, str(ppo_config or "--num-* options"))
+    bundle = read_policy(resume) if resume is not None else None
+    click.echo(f"training {task}-{hand}: {ppo_cfg.num_timesteps:,d} steps, {ppo_cfg.num_envs} envs, "
+               f"{ppo_cfg.num_evals} evaluations -> {out}")
+    res = train_policy(task, hand, reference, out, env_cfg, ppo_cfg, scene_xml=scene, seed=seed, resume=bundle,
+                       force=force, log=click.echo)
+    plot_history(res.history, out / "training.png")
+    click.echo(f"wrote {res.policy_path}, {res.metrics_path} and {out / 'training.png'} ({res.env_steps:,d} env steps)")

@@ -1,0 +1,174 @@
+"""Residual PPO in the MJX tracking env: one function, explicit arguments (brax's PPO underneath).
+
+``train_policy`` builds the training env (the pair's env config) and an evaluation env (same
+config, episodes from the demo's start, full gravity, no pushes), runs brax's PPO with the env's
+own wrappers, and after every evaluation appends the metrics to ``metrics.jsonl`` and rewrites
+the bundle ``policy.npz`` (``complete: false`` until the last one), so a run cut short leaves a
+checkpoint that ``resume`` continues from.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from stages.common.artifacts import atomic_path, provenance, write_npz
+from stages.common.errors import InputError
+from stages.common.policy import (
+    PolicyBundle,
+    flatten_params,
+    make_network_factory,
+    network_meta,
+    params_template,
+    unflatten_params,
+)
+
+from .config import ConfigDict, check_ppo_config
+
+
+@dataclass
+class TrainResult:
+    policy_path: Path
+    metrics_path: Path
+    env_steps: int
+    history: list[dict] = field(default_factory=list)
+    params: tuple | None = None
+
+
+def eval_env_config(env_cfg: ConfigDict, ppo_cfg: ConfigDict) -> ConfigDict:
+    """Evaluation episodes: from the demo's start (no RSI), the curricula's end state for gravity
+    (``eval_full_gravity``) and pushes only if ``eval_pushes``; randomisation as in training."""
+    from stages.env.config import apply_overrides
+
+    over: dict = {"rsi": {"enabled": False}}
+    if ppo_cfg.eval_full_gravity:
+        over["curriculum"] = {"time_scale": 0.0}
+    if not ppo_cfg.eval_pushes:
+        over.setdefault("curriculum", {}).update(push_lin_vel=0.0, push_ang_vel=0.0)
+    return apply_overrides(env_cfg, over)
+
+
+def summarize(metrics: dict) -> dict:
+    """brax's eval metrics -> the numbers a person reads (per-step means from episode sums)."""
+    out = {k: float(np.asarray(v)) for k, v in metrics.items() if np.ndim(v) == 0}
+    length = out.get("eval/avg_episode_length")
+    if length:
+        if "eval/episode_keypoint_error" in out:
+            out["eval/keypoint_error_m"] = out["eval/episode_keypoint_error"] / length
+        if "eval/episode_success_at_end" in out:
+            out["eval/success_rate"] = out["eval/episode_success_at_end"]
+    return out
+
+
+def _bundle_meta(task, hand, network, env_cfg, ppo_cfg, env_steps, complete, metrics, reference, scene):
+    return {"task": task, "hand": hand, "network": network, "env_config": env_cfg.to_dict(),
+            "ppo_config": ppo_cfg.to_dict(), "env_steps": int(env_steps), "complete": bool(complete),
+            "metrics": metrics, "reference": str(reference), "scene": str(scene) if scene else "built-in"}
+
+
+def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Path, env_cfg: ConfigDict,
+                 ppo_cfg: ConfigDict, scene_xml: str | Path | None = None, seed: int = 0,
+                 resume: PolicyBundle | None = None, force: bool = False,
+                 log: Callable[[str], None] = print) -> TrainResult:
+    """Train a residual policy; writes ``out_dir/policy.npz`` and ``out_dir/metrics.jsonl``."""
+    import jax
+    from brax.training.agents.ppo import train as ppo
+
+    from stages.common import jax_compat
+    from stages.env.tracking import make_env, wrap_for_training
+
+    jax_compat.install()
+    check_ppo_config(ppo_cfg)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    policy_path, metrics_path = out_dir / "policy.npz", out_dir / "metrics.jsonl"
+    offset = 0
+    if resume is not None:
+        offset = int(resume.meta.get("env_steps", 0))
+        # the curricula continue where the resumed run stopped (their counter is per env)
+        env_cfg = ConfigDict(env_cfg.to_dict(), type_safe=False)
+        env_cfg.curriculum.start_counter = int(offset // ppo_cfg.num_envs)
+    env = make_env(task, hand, scene_xml=scene_xml, reference=reference, cfg=env_cfg)
+    eval_env = make_env(task, hand, scene_xml=scene_xml, reference=reference, cfg=eval_env_config(env_cfg, ppo_cfg))
+    network = network_meta(env.observation_size, env.action_size, ppo_cfg)
+    restore = None
+    if resume is not None:
+        if resume.network != network:
+            raise InputError(resume.path, "meta.network", f"is {resume.network}; this run's network is {network}")
+        restore = unflatten_params(resume.params, params_template(network), resume.path)
+    inputs = [reference] + ([scene_xml] if scene_xml else []) + ([resume.path] if resume is not None else [])
+    prov = provenance("train", {"env": env_cfg.to_dict(), "ppo": ppo_cfg.to_dict()}, inputs, seed)
+
+    history: list[dict] = []
+    metrics_tmp = metrics_path.with_name(metrics_path.name + ".partial")
+    metrics_tmp.write_text("")
+    t0 = time.perf_counter()
+    state = {"steps": offset, "last": {}}
+
+    def progress(num_steps: int, metrics: dict) -> None:
+        row = {"env_steps": offset + int(num_steps), "walltime_s": time.perf_counter() - t0, **summarize(metrics)}
+        history.append(row)
+        state["steps"], state["last"] = row["env_steps"], row
+        with metrics_tmp.open("a") as f:
+            f.write(json.dumps(row, sort_keys=True) + "\n")
+        log(f"step {row['env_steps']:>12,d}  reward {row.get('eval/episode_reward', float('nan')):9.2f}  "
+            f"keypoint error {1000 * row.get('eval/keypoint_error_m', float('nan')):6.1f} mm  "
+            f"success {row.get('eval/success_rate', float('nan')):5.2f}  "
+            f"episode {row.get('eval/avg_episode_length', float('nan')):5.0f} steps  "
+            f"({row['walltime_s']:.0f} s)")
+
+    def checkpoint(current_step: int, make_policy, params) -> None:
+        del make_policy
+        steps = offset + int(current_step)
+        meta = _bundle_meta(task, hand, network, env_cfg, ppo_cfg, steps, False, state["last"], reference, scene_xml)
+        write_npz(policy_path, "policy", flatten_params(params), prov, meta, force=True)
+
+    _, params, _ = ppo.train(
+        environment=env, eval_env=eval_env, wrap_env_fn=wrap_for_training, episode_length=env.episode_steps,
+        num_timesteps=int(ppo_cfg.num_timesteps), num_envs=int(ppo_cfg.num_envs),
+        unroll_length=int(ppo_cfg.unroll_length), batch_size=int(ppo_cfg.batch_size),
+        num_minibatches=int(ppo_cfg.num_minibatches), num_updates_per_batch=int(ppo_cfg.num_updates_per_batch),
+        learning_rate=float(ppo_cfg.learning_rate), entropy_cost=float(ppo_cfg.entropy_cost),
+        discounting=float(ppo_cfg.discounting), gae_lambda=float(ppo_cfg.gae_lambda),
+        clipping_epsilon=float(ppo_cfg.clipping_epsilon), max_grad_norm=ppo_cfg.max_grad_norm,
+        reward_scaling=float(ppo_cfg.reward_scaling), normalize_observations=bool(ppo_cfg.normalize_observations),
+        num_evals=int(ppo_cfg.num_evals), num_eval_envs=int(ppo_cfg.num_eval_envs),
+        deterministic_eval=bool(ppo_cfg.deterministic_eval), network_factory=make_network_factory(network),
+        seed=int(seed), restore_params=restore, progress_fn=progress, policy_params_fn=checkpoint)
+    params = jax.device_get(params)
+    final = _bundle_meta(task, hand, network, env_cfg, ppo_cfg, state["steps"], True, state["last"], reference,
+                         scene_xml)
+    write_npz(policy_path, "policy", flatten_params(params), prov, final, force=True)
+    with atomic_path(metrics_path, force=True) as tmp:
+        tmp.write_text(metrics_tmp.read_text())
+    metrics_tmp.unlink()
+    return TrainResult(policy_path, metrics_path, state["steps"], history, params)
+
+
+def plot_history(history: list[dict], path: str | Path) -> Path:
+    """Evaluation curves (reward, keypoint error, success rate, episode length) vs env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([r["env_steps"] for r in history], float)
+    panels = [("eval/episode_reward", "episode reward", 1.0), ("eval/keypoint_error_m", "keypoint error [mm]", 1000.0),
+              ("eval/success_rate", "success rate", 1.0), ("eval/avg_episode_length", "episode length [steps]", 1.0)]
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.4))
+    for ax, (key, label, scale) in zip(axes, panels, strict=True):
+        y = np.array([r.get(key, np.nan) for r in history], float) * scale
+        ax.plot(steps, y, "o-", ms=3)
+        ax.set_xlabel("env steps")
+        ax.set_title(label)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(path, force=True) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)

@@ -1,0 +1,28 @@
+"""A schema-valid reference.npz for tests that need a file (augment and train CLIs)."""
+
+import numpy as np
+
+
+def write_still_reference(path, scene, T=90):
+    """A schema-valid reference.npz: a still pose with the object lifted along a line."""
+    from stages.common.artifacts import provenance, write_npz
+    from stages.env.reference import scene_layout, synthetic_reference
+
+    m = scene.mj_model()
+    L = scene_layout(m, scene.cfg.palm_body)
+    arrays, meta = synthetic_reference(m, L, num_frames=T, qpos=scene.default_qpos())
+    meta.update(pickup_index=T // 3, use_index=2 * T // 3)
+    arrays["object_pos"] = arrays["object_pos"] + np.linspace(0, 1, T)[:, None] * [0.0, 0.0, 0.1]
+    arrays["object_keypoints"] = arrays["object_keypoints"] + np.linspace(0, 1, T)[:, None, None] * [0.0, 0.0, 0.1]
+    arrays["qpos"][:, L.object_qadr:L.object_qadr + 3] = arrays["object_pos"]
+    K = len(scene.cfg.keypoints)
+    arrays.update({
+        "robot_keypoints": np.zeros((T, K, 3)), "human_keypoints": np.zeros((T, K, 3)),
+        "status": np.zeros(T, np.int64), "flagged": np.zeros(T, bool), "objective": np.zeros(T),
+        "laplacian_energy": np.zeros(T), "max_penetration": np.zeros(T), "iterations": np.ones(T, np.int64),
+        "solve_time": np.zeros(T),
+    })
+    meta.update({"task": "scissors", "hand": "leap", "method": "ik", "object_scale": scene.object_scale,
+                 "joint_names": list(scene.joint_names), "keypoint_names": [k.human for k in scene.cfg.keypoints]})
+    write_npz(path, "reference", arrays, provenance("test", {}, [], 0), meta)
+    return arrays, meta

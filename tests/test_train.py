@@ -1,0 +1,143 @@
+"""regrind-train at toy size on CPU (brax PPO over the MJX tracking env, real physics and solver):
+the bundle's header, metrics and plot; the numpy actor against brax's own inference; the params
+round trip; resume continuing the step count and the curricula; bad input as one line.
+
+One training run (4 envs, 2 iterations of 32 transitions, 16-unit networks) is shared by the
+module; the resume run reuses its compiled training step through JAX's persistent cache.
+Learning itself is measured on a GPU (README, Training).
+"""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from reference_helpers import write_still_reference
+
+TINY = """num_timesteps: 64
+num_envs: 4
+unroll_length: 4
+batch_size: 4
+num_minibatches: 2
+num_updates_per_batch: 1
+num_evals: 2
+num_eval_envs: 4
+policy_hidden_layer_sizes: [16, 16]
+value_hidden_layer_sizes: [16, 16]
+"""
+
+pytestmark = [pytest.mark.slow, pytest.mark.mjx]
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    from stages.common.models.scene import build_scene
+
+    d = tmp_path_factory.mktemp("train")
+    scene = build_scene("scissors", "leap", visual=False)
+    scene.write(d / "scene.xml")
+    write_still_reference(d / "reference.npz", scene, T=60)
+    (d / "tiny.yaml").write_text(TINY)
+    return d
+
+
+def _train(pair, out, *extra):
+    from stages.train.cli import main
+
+    return CliRunner().invoke(main, [str(pair / "reference.npz"), "--out", str(out), "--ppo-config",
+                                     str(pair / "tiny.yaml"), "--seed", "0", *extra])
+
+
+@pytest.fixture(scope="module")
+def trained(pair):
+    res = _train(pair, pair / "policy")
+    assert res.exit_code == 0, res.output
+    return pair / "policy"
+
+
+def test_bundle_header_metrics_and_plot(pair, trained):
+    from stages.common.artifacts import sha256_of
+    from stages.common.policy import read_policy
+
+    b = read_policy(trained / "policy.npz")
+    assert b.meta["complete"] is True and b.meta["task"] == "scissors" and b.meta["hand"] == "leap"
+    assert b.provenance["stage"] == "train" and b.provenance["seed"] == 0
+    assert b.provenance["inputs"][0]["sha256"] == sha256_of(pair / "reference.npz")
+    net = b.network
+    assert net["action_size"] == 22 and net["policy_hidden_layer_sizes"] == [16, 16]
+    assert net["observation_size"]["state"] == 3 + 6 + 1 + 3 * 22 + 1
+    rows = [json.loads(line) for line in (trained / "metrics.jsonl").read_text().splitlines()]
+    assert [r["env_steps"] for r in rows] == [0, 64] and b.meta["env_steps"] == 64
+    for r in rows:
+        assert np.isfinite(r["eval/episode_reward"]) and 0.0 <= r["eval/success_rate"] <= 1.0
+        # keypoint error per step = the episode's sum over its length
+        assert r["eval/keypoint_error_m"] == pytest.approx(r["eval/episode_keypoint_error"] / r["eval/avg_episode_length"])
+    assert (trained / "training.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (trained / "metrics.jsonl.partial").exists()
+
+
+def test_numpy_actor_matches_brax_inference(pair, trained):
+    """The deploy-side actor (numpy only, from the bundle's description) gives brax's deterministic
+    actions on observations of the real env, normaliser included."""
+    from stages.common.policy import make_brax_policy, read_policy
+    from stages.env.config import default_config
+    from stages.env.tracking import make_env
+
+    b = read_policy(trained / "policy.npz")
+    env = make_env("scissors", "leap", scene_xml=pair / "scene.xml", reference=pair / "reference.npz",
+                   cfg=default_config("scissors", "leap"))
+    obs = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(3), 3)).obs
+    params = b.brax_params()
+    # the normaliser has seen data: the check would pass vacuously with mean 0, std 1
+    assert np.abs(np.asarray(params[0].mean["state"])).max() > 1e-3
+    want, _ = make_brax_policy(b.network, params)(obs, jax.random.PRNGKey(0))
+    got = b.actor()(np.asarray(obs["state"]))
+    assert got.shape == (3, 22) and np.all(np.abs(got) < 1)
+    np.testing.assert_allclose(got, np.asarray(want), atol=2e-5)
+
+
+def test_params_round_trip_and_mismatch(trained):
+    from stages.common.errors import SchemaError
+    from stages.common.policy import flatten_params, params_template, read_policy, unflatten_params
+
+    b = read_policy(trained / "policy.npz")
+    again = flatten_params(unflatten_params(b.params, params_template(b.network)))
+    assert sorted(again) == sorted(b.params)
+    for k, v in b.params.items():
+        np.testing.assert_array_equal(again[k], v)
+    wider = dict(b.network, policy_hidden_layer_sizes=[32, 16])
+    with pytest.raises(SchemaError, match="hidden_0/kernel.*shape"):
+        unflatten_params(b.params, params_template(wider), "policy.npz")
+
+
+def test_resume_continues_steps_and_curricula(pair, trained):
+    from stages.common.policy import read_policy
+
+    out = pair / "resumed"
+    res = _train(pair, out, "--resume", str(trained / "policy.npz"))
+    assert res.exit_code == 0, res.output
+    b = read_policy(out / "policy.npz")
+    assert b.meta["env_steps"] == 128
+    assert b.meta["env_config"]["curriculum"]["start_counter"] == 64 // 4
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["env_steps"] for r in rows] == [64, 128]
+    assert any(i["path"].endswith("policy.npz") for i in b.provenance["inputs"])
+
+
+def test_bad_input_is_one_line(pair, trained, tmp_path):
+    res = _train(pair, trained)  # the output exists: kept without --force
+    assert res.exit_code == 2 and "policy.npz" in res.output and "exists" in res.output
+    assert len(res.output.strip().splitlines()) == 1
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("num_envs: 3\n")
+    from stages.train.cli import main
+
+    res = CliRunner().invoke(main, [str(pair / "reference.npz"), "--out", str(tmp_path / "o"), "--ppo-config", str(bad)])
+    assert res.exit_code == 2 and "num_envs" in res.output and "multiple" in res.output
+    bad.write_text("num_env: 4\n")
+    res = CliRunner().invoke(main, [str(pair / "reference.npz"), "--out", str(tmp_path / "o"), "--ppo-config", str(bad)])
+    assert res.exit_code == 2 and "bad.yaml" in res.output and "num_env" in res.output
+    res = CliRunner().invoke(main, [str(tmp_path / "missing.npz"), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "missing.npz" in res.output
+    assert not (tmp_path / "o").exists()
