@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU benchmarks on a bare GPU machine that has JAX but no MuJoCo/MJX/Brax.
-#   on the full-stack machine first:  make all TASK=.. HAND=..  (for references)  and
+#   on the full-stack machine first:  bash benchmarks/gpu_wheels.sh; make all TASK=.. HAND=..  (references); then
 #     .venv/bin/regrind-scene --all --out-dir runs/bench --no-visual --force
 #     for p in runs/bench/*/; do cp runs/$(basename $p)/reference.npz $p 2>/dev/null; done
 #   then on the GPU machine, from the repo root:  bash benchmarks/gpu_run.sh [pairs...]

@@ -107,7 +107,7 @@ def test_params_round_trip_and_mismatch(trained):
     for k, v in b.params.items():
         np.testing.assert_array_equal(again[k], v)
     wider = dict(b.network, policy_hidden_layer_sizes=[32, 16])
-    with pytest.raises(SchemaError, match="hidden_0/kernel.*shape"):
+    with pytest.raises(SchemaError, match="hidden_0/(bias|kernel).*has shape"):
         unflatten_params(b.params, params_template(wider), "policy.npz")
 
 

@@ -25,14 +25,16 @@ from stages.common.errors import InputError
 @click.option("--num-timesteps", type=int, default=None, help="transitions to train on, summed over envs")
 @click.option("--num-envs", type=int, default=None, help="parallel envs")
 @click.option("--num-evals", type=int, default=None, help="evaluations (and checkpoints), the first before training")
+@click.option("--max-walltime", type=float, default=None,
+              help="stop at the first evaluation after this many seconds (the bundle is marked complete: false)")
 @click.option("--resume", type=click.Path(path_type=Path), default=None,
               help="a policy.npz to continue from (its network, normaliser and value function)")
 @seed_option
 @force_option
 @run_cli
 def main(reference: Path, out: Path, scene: Path | None, env_config: Path | None, ppo_config: Path | None,
-         num_timesteps: int | None, num_envs: int | None, num_evals: int | None, resume: Path | None, seed: int,
-         force: bool):
+         num_timesteps: int | None, num_envs: int | None, num_evals: int | None, max_walltime: float | None,
+         resume: Path | None, seed: int, force: bool):
     """Train a residual PPO policy that tracks REFERENCE's object keypoints in the MJX env."""
     from stages.common.policy import read_policy
     from stages.env.config import load_config
@@ -61,6 +63,10 @@ def main(reference: Path, out: Path, scene: Path | None, env_config: Path | None
     click.echo(f"training {task}-{hand}: {ppo_cfg.num_timesteps:,d} steps, {ppo_cfg.num_envs} envs, "
                f"{ppo_cfg.num_evals} evaluations -> {out}")
     res = train_policy(task, hand, reference, out, env_cfg, ppo_cfg, scene_xml=scene, seed=seed, resume=bundle,
-                       force=force, log=click.echo)
+                       force=force, log=click.echo, max_walltime_s=max_walltime)
     plot_history(res.history, out / "training.png")
     click.echo(f"wrote {res.policy_path}, {res.metrics_path} and {out / 'training.png'} ({res.env_steps:,d} env steps)")
+
+
+if __name__ == "__main__":  # python -m stages.train.cli (where the console scripts are not installed)
+    main()

@@ -38,6 +38,11 @@ class TrainResult:
     env_steps: int
     history: list[dict] = field(default_factory=list)
     params: tuple | None = None
+    complete: bool = True  # False: stopped at max_walltime_s before num_timesteps
+
+
+class _WalltimeReached(Exception):
+    pass
 
 
 def eval_env_config(env_cfg: ConfigDict, ppo_cfg: ConfigDict) -> ConfigDict:
@@ -74,8 +79,11 @@ def _bundle_meta(task, hand, network, env_cfg, ppo_cfg, env_steps, complete, met
 def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Path, env_cfg: ConfigDict,
                  ppo_cfg: ConfigDict, scene_xml: str | Path | None = None, seed: int = 0,
                  resume: PolicyBundle | None = None, force: bool = False,
-                 log: Callable[[str], None] = print) -> TrainResult:
-    """Train a residual policy; writes ``out_dir/policy.npz`` and ``out_dir/metrics.jsonl``."""
+                 log: Callable[[str], None] = print, max_walltime_s: float | None = None) -> TrainResult:
+    """Train a residual policy; writes ``out_dir/policy.npz`` and ``out_dir/metrics.jsonl``.
+
+    ``max_walltime_s``: stop at the first evaluation after this many seconds (a cluster's time
+    limit); the bundle then holds that evaluation's parameters with ``complete: false``."""
     import jax
     from brax.training.agents.ppo import train as ppo
 
@@ -108,7 +116,7 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
     metrics_tmp = metrics_path.with_name(metrics_path.name + ".partial")
     metrics_tmp.write_text("")
     t0 = time.perf_counter()
-    state = {"steps": offset, "last": {}}
+    state = {"steps": offset, "last": {}, "params": None}
 
     def progress(num_steps: int, metrics: dict) -> None:
         row = {"env_steps": offset + int(num_steps), "walltime_s": time.perf_counter() - t0, **summarize(metrics)}
@@ -121,33 +129,41 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
             f"success {row.get('eval/success_rate', float('nan')):5.2f}  "
             f"episode {row.get('eval/avg_episode_length', float('nan')):5.0f} steps  "
             f"({row['walltime_s']:.0f} s)")
+        if max_walltime_s is not None and row["walltime_s"] > max_walltime_s and state["params"] is not None:
+            raise _WalltimeReached
 
     def checkpoint(current_step: int, make_policy, params) -> None:
         del make_policy
         steps = offset + int(current_step)
         meta = _bundle_meta(task, hand, network, env_cfg, ppo_cfg, steps, False, state["last"], reference, scene_xml)
+        state["params"] = params
         write_npz(policy_path, "policy", flatten_params(params), prov, meta, force=True)
 
-    _, params, _ = ppo.train(
-        environment=env, eval_env=eval_env, wrap_env_fn=wrap_for_training, episode_length=env.episode_steps,
-        num_timesteps=int(ppo_cfg.num_timesteps), num_envs=int(ppo_cfg.num_envs),
-        unroll_length=int(ppo_cfg.unroll_length), batch_size=int(ppo_cfg.batch_size),
-        num_minibatches=int(ppo_cfg.num_minibatches), num_updates_per_batch=int(ppo_cfg.num_updates_per_batch),
-        learning_rate=float(ppo_cfg.learning_rate), entropy_cost=float(ppo_cfg.entropy_cost),
-        discounting=float(ppo_cfg.discounting), gae_lambda=float(ppo_cfg.gae_lambda),
-        clipping_epsilon=float(ppo_cfg.clipping_epsilon), max_grad_norm=ppo_cfg.max_grad_norm,
-        reward_scaling=float(ppo_cfg.reward_scaling), normalize_observations=bool(ppo_cfg.normalize_observations),
-        num_evals=int(ppo_cfg.num_evals), num_eval_envs=int(ppo_cfg.num_eval_envs),
-        deterministic_eval=bool(ppo_cfg.deterministic_eval), network_factory=make_network_factory(network),
-        seed=int(seed), restore_params=restore, progress_fn=progress, policy_params_fn=checkpoint)
+    complete = True
+    try:
+        _, params, _ = ppo.train(
+            environment=env, eval_env=eval_env, wrap_env_fn=wrap_for_training, episode_length=env.episode_steps,
+            num_timesteps=int(ppo_cfg.num_timesteps), num_envs=int(ppo_cfg.num_envs),
+            unroll_length=int(ppo_cfg.unroll_length), batch_size=int(ppo_cfg.batch_size),
+            num_minibatches=int(ppo_cfg.num_minibatches), num_updates_per_batch=int(ppo_cfg.num_updates_per_batch),
+            learning_rate=float(ppo_cfg.learning_rate), entropy_cost=float(ppo_cfg.entropy_cost),
+            discounting=float(ppo_cfg.discounting), gae_lambda=float(ppo_cfg.gae_lambda),
+            clipping_epsilon=float(ppo_cfg.clipping_epsilon), max_grad_norm=ppo_cfg.max_grad_norm,
+            reward_scaling=float(ppo_cfg.reward_scaling), normalize_observations=bool(ppo_cfg.normalize_observations),
+            num_evals=int(ppo_cfg.num_evals), num_eval_envs=int(ppo_cfg.num_eval_envs),
+            deterministic_eval=bool(ppo_cfg.deterministic_eval), network_factory=make_network_factory(network),
+            seed=int(seed), restore_params=restore, progress_fn=progress, policy_params_fn=checkpoint)
+    except _WalltimeReached:
+        complete, params = False, state["params"]
+        log(f"stopped at the {max_walltime_s:.0f} s wall-time limit after {state['steps']:,d} env steps")
     params = jax.device_get(params)
-    final = _bundle_meta(task, hand, network, env_cfg, ppo_cfg, state["steps"], True, state["last"], reference,
+    final = _bundle_meta(task, hand, network, env_cfg, ppo_cfg, state["steps"], complete, state["last"], reference,
                          scene_xml)
     write_npz(policy_path, "policy", flatten_params(params), prov, final, force=True)
     with atomic_path(metrics_path, force=True) as tmp:
         tmp.write_text(metrics_tmp.read_text())
     metrics_tmp.unlink()
-    return TrainResult(policy_path, metrics_path, state["steps"], history, params)
+    return TrainResult(policy_path, metrics_path, state["steps"], history, params, complete)
 
 
 def plot_history(history: list[dict], path: str | Path) -> Path:
