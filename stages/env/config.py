@@ -51,7 +51,8 @@ def default_config(task: str, hand: str) -> ConfigDict:
 
     c.sim = ConfigDict(dict(
         dt=1.0 / 120.0, decimation=4, episode_steps=270,
-        solver_iterations=4, ls_iterations=8,  # MJX solver budget per substep
+        # MJX solver budget per substep; WUJI's 1x objects need more (see objects.FREE_JOINT_ARMATURE)
+        solver_iterations=4 if leap else 6, ls_iterations=8 if leap else 12,
         # custom numerics bounding MJX collision work per geom-type group; None keeps the scene's
         max_contact_points=None, max_geom_pairs=None,
         # JAX matmul precision inside reset/step ('float32', 'tensorfloat32', ...; None: JAX's default,

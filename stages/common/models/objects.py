@@ -293,6 +293,14 @@ def load_object(task: str | Path, scale: float = 1.0) -> ObjectModel:
 # --------------------------------------------------------------------------------------------
 
 FREE_JOINT = "object_free"
+# Armature on the object's free joint [kg m^2 on the rotations, kg on the translations]: a
+# numerical regulariser, not physics. At 1x scale the objects' smallest principal inertia is tiny
+# (scissors long axis 2.5e-6 kg m^2); the MJX env's 4-iteration Newton solve leaves its
+# unconverged error mostly on that axis, which spins the object up until implicitfast diverges
+# (WUJI scissors: 58 of 400 random-residual episodes in MuJoCo C float64; 0 with 1e-5 and 6
+# solver iterations, the WUJI env default). 1e-5 is about 10 % of the larger axes at 1x and
+# 1 % at LEAP's 2x (inertia grows as s^5).
+FREE_JOINT_ARMATURE = 1e-5
 HINGE_JOINT = "object_hinge"
 
 
@@ -321,7 +329,8 @@ def add_object(spec, obj: ObjectModel, visual: bool = True, keypoint_sites: bool
         b = parent.add_body(name=p.name)
         if p.parent is None:
             b.pos, b.quat = pos, quat
-            b.add_freejoint(name=FREE_JOINT)
+            fj = b.add_freejoint(name=FREE_JOINT)
+            fj.armature = FREE_JOINT_ARMATURE
         else:
             h = obj.hinge
             b.pos = h.pos
