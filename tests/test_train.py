@@ -141,3 +141,28 @@ def test_bad_input_is_one_line(pair, trained, tmp_path):
     res = CliRunner().invoke(main, [str(tmp_path / "missing.npz"), "--out", str(tmp_path / "o")])
     assert res.exit_code == 2 and "missing.npz" in res.output
     assert not (tmp_path / "o").exists()
+
+
+def test_evaluate_policy_report(pair, trained, tmp_path):
+    """regrind-evaluate with the toy policy on the still reference (60 frames at 120 Hz): the
+    object rests and stays tracked, every episode runs to the demo's end, which the env reaches
+    after ceil(59 / 4) = 15 policy steps; nothing is lifted, so no scissors success."""
+    from stages.common.artifacts import read_json
+    from stages.evaluate.cli import main
+
+    out = tmp_path / "evaluation.json"
+    res = CliRunner().invoke(main, [str(pair / "reference.npz"), "--policy", str(trained / "policy.npz"),
+                                    "--num-episodes", "3", "--out", str(out), "--seed", "1"])
+    assert res.exit_code == 0, res.output
+    rep = read_json(out, "evaluation")
+    d = rep.data
+    assert d["num_episodes"] == 3 and d["episode_length_steps"] == [15, 15, 15]
+    assert d["ends"]["demo_end_or_time_limit"] == 3 and d["episode_termination"] == ["", "", ""]
+    assert d["success_rate"] == 0.0 and d["episode_success"] == [False] * 3
+    assert d["keypoint_error_mean_m"] < 0.03 and d["keypoint_error_p95_m"] >= d["keypoint_error_median_m"]
+    assert d["episode_length_mean_s"] == pytest.approx(15 * 4 / 120)
+    assert rep.meta["policy"].endswith("policy.npz") and rep.meta["settings"] == "evaluation"
+    assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
+    # one of --policy / --zero-residual
+    res = CliRunner().invoke(main, [str(pair / "reference.npz"), "--out", str(tmp_path / "e2.json")])
+    assert res.exit_code == 2 and "--zero-residual" in res.output

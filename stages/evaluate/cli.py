@@ -1,0 +1,94 @@
+"""regrind-evaluate reference.npz (--policy policy.npz | --zero-residual) --out evaluation.json
+[--num-episodes N] [--training-settings] [--scene scene.xml] [--env-config F] [--seed 0] [--force]"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from stages.common.artifacts import check_output, provenance, read_npz, write_json
+from stages.common.cli import Command, force_option, run_cli, seed_option
+from stages.common.errors import InputError
+
+
+@click.command(cls=Command)
+@click.argument("reference", type=click.Path(path_type=Path))
+@click.option("--policy", type=click.Path(path_type=Path), default=None, help="policy.npz from regrind-train")
+@click.option("--zero-residual", is_flag=True, help="no policy: the reference replayed by the PD controllers")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="evaluation.json (and a .png beside it)")
+@click.option("--num-episodes", type=int, default=16, show_default=True)
+@click.option("--training-settings", is_flag=True,
+              help="episodes as in training (random start phase, curricula at their start) instead of the "
+                   "evaluation settings (demo start, full gravity, no pushes)")
+@click.option("--scene", type=click.Path(path_type=Path), default=None,
+              help="scene MJCF (default: scene.xml beside the reference, else built from task/hand)")
+@click.option("--env-config", type=click.Path(path_type=Path), default=None,
+              help="YAML env overrides (only with --zero-residual: a policy brings the env config it trained in)")
+@seed_option
+@force_option
+@run_cli
+def main(reference: Path, policy: Path | None, zero_residual: bool, out: Path, num_episodes: int,
+         training_settings: bool, scene: Path | None, env_config: Path | None, seed: int, force: bool):
+    """Roll out NUM_EPISODES episodes in the tracking env and report success and tracking error."""
+    from stages.common.policy import make_brax_policy, read_policy
+    from stages.env.config import ConfigDict, load_config
+    from stages.env.tracking import make_env
+    from stages.train.config import default_ppo_config
+    from stages.train.train import eval_env_config
+
+    from .evaluate import plot_rollouts, rollout, summarize
+
+    if (policy is None) == (not zero_residual):
+        raise InputError(None, "--policy", "give exactly one of --policy policy.npz and --zero-residual")
+    if policy is not None and env_config is not None:
+        raise InputError(env_config, "--env-config", "only with --zero-residual: the policy's bundle holds its env config")
+    if num_episodes < 1:
+        raise InputError(None, "--num-episodes", f"is {num_episodes}; expected >= 1")
+    check_output(out, force, ".json", inputs=[reference] + ([policy] if policy else []))
+    png = out.with_suffix(".png")
+    check_output(png, force)
+    meta = read_npz(reference, "reference").meta
+    task, hand = meta["task"], meta["hand"]
+    if scene is None and (reference.parent / "scene.xml").is_file():
+        scene = reference.parent / "scene.xml"
+    if scene is not None and not scene.is_file():
+        raise InputError(scene, None, "does not exist or is not a file (a scene MJCF .xml)")
+    bundle = read_policy(policy) if policy is not None else None
+    if bundle is not None:
+        if (bundle.meta["task"], bundle.meta["hand"]) != (task, hand):
+            raise InputError(policy, "meta.task/hand", f"is {bundle.meta['task']}-{bundle.meta['hand']}; the reference "
+                             f"is {task}-{hand}")
+        env_cfg = ConfigDict(bundle.meta["env_config"], type_safe=False)
+        ppo_cfg = ConfigDict(bundle.meta["ppo_config"], type_safe=False)
+    else:
+        env_cfg, ppo_cfg = load_config(task, hand, env_config), default_ppo_config(task, hand)
+    cfg = env_cfg if training_settings else eval_env_config(env_cfg, ppo_cfg)
+    env = make_env(task, hand, scene_xml=scene, reference=reference, cfg=cfg)
+    fn = None
+    if bundle is not None:
+        if bundle.network["observation_size"] != {k: int(v[0]) for k, v in env.observation_size.items()}:
+            raise InputError(policy, "meta.network.observation_size", f"is {bundle.network['observation_size']}; "
+                             f"this env's is {env.observation_size}")
+        fn = make_brax_policy(bundle.network, bundle.brax_params(), deterministic=True)
+    click.echo(f"evaluating {task}-{hand}: {num_episodes} episodes, "
+               f"{'zero residual' if fn is None else policy} ({'training' if training_settings else 'evaluation'} settings)")
+    res = rollout(env, num_episodes, seed=seed, policy=fn)
+    summary = summarize(res)
+    label = "zero-residual" if policy is None else str(policy)
+    inputs = [reference] + ([scene] if scene else []) + ([policy] if policy else [])
+    prov = provenance("evaluate", {"num_episodes": num_episodes, "training_settings": training_settings,
+                                   "env": cfg.to_dict()}, inputs, seed)
+    write_json(out, "evaluation", summary, prov, {"task": task, "hand": hand, "policy": label,
+                                                   "settings": "training" if training_settings else "evaluation",
+                                                   "plot": png.name}, force=force)
+    plot_rollouts(res, f"{task}-{hand}: {label}", png)
+    ends = ", ".join(f"{k} {v}" for k, v in summary["ends"].items() if v)
+    click.echo(f"success {100 * summary['success_rate']:.0f} %, keypoint error mean "
+               f"{1000 * summary['keypoint_error_mean_m']:.1f} mm (p95 {1000 * summary['keypoint_error_p95_m']:.1f}), "
+               f"episodes {summary['episode_length_mean_s']:.2f} s on average; ends: {ends}")
+    click.echo(f"wrote {out} and {png}")
+
+
+if __name__ == "__main__":  # python -m stages.evaluate.cli
+    main()

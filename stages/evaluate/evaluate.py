@@ -1,0 +1,127 @@
+"""Roll out N episodes of the tracking env with a policy (or zero residual: the reference replayed
+by the PD controllers) and summarise them: success rate, object keypoint error, how episodes end.
+
+Episodes use the evaluation settings of training (``stages.train.train.eval_env_config``: from
+the demo's start, full gravity, no pushes) unless told otherwise; per-episode randomisation and
+augmentation stay on, so N episodes sample N physics and offsets. Each env runs until its first
+episode ends; what follows in that env slot is ignored.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from stages.env.tracking import TERMINATIONS
+
+
+@dataclass
+class Rollouts:
+    keypoint_error: np.ndarray  # (N, S) per step [m], NaN after the episode ended
+    length: np.ndarray  # (N,) policy steps
+    success: np.ndarray  # (N,) bool: the episode's verdict at its last step
+    termination: np.ndarray  # (N,) str: which termination ended it ('' = demo end or time limit)
+    reward: np.ndarray  # (N,) summed reward
+    dt: float  # policy step [s]
+
+
+def rollout(env, num_episodes: int, seed: int = 0, policy=None) -> Rollouts:
+    """``policy(obs, key) -> (action, extras)`` (brax's inference signature) or None for zero
+    residual. All episodes run in one vmapped, jitted scan of ``env.episode_steps`` steps."""
+    import jax
+    import jax.numpy as jnp
+
+    S = env.episode_steps
+    nu = env.action_size
+
+    def act(obs, key):
+        if policy is None:
+            return jnp.zeros((num_episodes, nu))
+        return policy(obs, key)[0]
+
+    def run(key):
+        k_reset, k_act = jax.random.split(key)
+        state = jax.vmap(env.reset)(jax.random.split(k_reset, num_episodes))
+
+        def body(carry, k):
+            s, alive = carry
+            s = jax.vmap(env.step)(s, act(s.obs, k))
+            m = s.metrics
+            rec = {"alive": alive, "done": s.done * alive, "keypoint_error": m["keypoint_error"],
+                   "success": m["success"], "reward": s.reward,
+                   **{f"term/{t}": m[f"term/{t}"] for t in TERMINATIONS}}
+            return (s, alive * (1.0 - s.done)), rec
+
+        _, recs = jax.lax.scan(body, (state, jnp.ones(num_episodes)), jax.random.split(k_act, S))
+        return recs
+
+    recs = {k: np.asarray(v) for k, v in jax.jit(run)(jax.random.PRNGKey(seed)).items()}  # (S, N)
+    alive = recs["alive"] > 0.5
+    done = recs["done"] > 0.5
+    length = alive.sum(axis=0).astype(int)
+    last = np.clip(length - 1, 0, S - 1)
+    cols = np.arange(num_episodes)
+    err = np.where(alive, recs["keypoint_error"], np.nan).T
+    term = np.full(num_episodes, "", dtype=object)
+    for t in TERMINATIONS:
+        hit = (recs[f"term/{t}"][last, cols] > 0.5) & done[last, cols] & (term == "")
+        term[hit] = t
+    return Rollouts(keypoint_error=err, length=length, success=recs["success"][last, cols] > 0.5,
+                    termination=term.astype(str), reward=np.where(alive, recs["reward"], 0.0).sum(axis=0),
+                    dt=float(env.dt))
+
+
+def summarize(r: Rollouts) -> dict:
+    finite = r.keypoint_error[np.isfinite(r.keypoint_error)]
+    per_ep = np.nanmean(r.keypoint_error, axis=1)
+    ends = {t: int((r.termination == t).sum()) for t in TERMINATIONS}
+    ends["demo_end_or_time_limit"] = int((r.termination == "").sum())
+    return {
+        "num_episodes": int(len(r.length)),
+        "success_rate": float(r.success.mean()),
+        "keypoint_error_mean_m": float(finite.mean()) if finite.size else float("nan"),
+        "keypoint_error_median_m": float(np.median(finite)) if finite.size else float("nan"),
+        "keypoint_error_p95_m": float(np.percentile(finite, 95)) if finite.size else float("nan"),
+        "episode_keypoint_error_mean_m": [float(x) for x in per_ep],
+        "episode_length_steps": [int(x) for x in r.length],
+        "episode_length_mean_s": float(r.length.mean() * r.dt),
+        "episode_success": [bool(x) for x in r.success],
+        "episode_termination": [str(x) for x in r.termination],
+        "episode_reward": [float(x) for x in r.reward],
+        "ends": ends,
+    }
+
+
+def plot_rollouts(r: Rollouts, title: str, path: str | Path) -> Path:
+    """Keypoint error vs time for every episode (median and the 10-90 % band) and how they end."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from stages.common.artifacts import atomic_path
+
+    t = np.arange(r.keypoint_error.shape[1]) * r.dt
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 3.8), gridspec_kw={"width_ratios": [2.2, 1]})
+    for row in r.keypoint_error[:64]:
+        a1.plot(t, 1000 * row, color="0.75", lw=0.6)
+    with warnings.catch_warnings():  # steps after every episode ended are all NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(r.keypoint_error, axis=0)
+    a1.plot(t, 1000 * med, color="C0", lw=2, label="median")
+    a1.set_xlabel("time [s]")
+    a1.set_ylabel("object keypoint error [mm]")
+    a1.set_title(title)
+    a1.grid(alpha=0.3)
+    a1.legend()
+    names, counts = np.unique(np.where(r.termination == "", "demo end / limit", r.termination), return_counts=True)
+    a2.barh(names, counts, color="C1")
+    a2.set_title(f"how episodes end (success {100 * r.success.mean():.0f} %)")
+    fig.tight_layout()
+    with atomic_path(path, force=True) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)
