@@ -355,6 +355,8 @@ def test_config_overrides(tmp_path):
     p.write_text("curriculum: [1, 2\n")
     with pytest.raises(InputError, match="not valid YAML"):
         load_config("screwdriver", "leap", p)
+    with pytest.raises(InputError, match=r"missing\.yaml.*does not exist"):  # a named file must exist
+        load_config("screwdriver", "leap", tmp_path / "missing.yaml")
 
 
 def test_per_dof_alpha(env):

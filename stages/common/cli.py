@@ -80,3 +80,18 @@ def progress(iterable, total: int | None = None, desc: str = "", disable: bool |
     if disable is None:
         disable = not sys.stderr.isatty()
     return tqdm(iterable, total=total, desc=desc, disable=disable, leave=False)
+
+
+def scene_for_reference(reference, scene=None):
+    """The scene MJCF a stage uses with a reference: ``scene`` if given (it must be a file), else
+    ``scene.xml`` beside the reference if there is one, else None (the stage builds the pair's)."""
+    from pathlib import Path
+
+    if scene is None:
+        beside = Path(reference).parent / "scene.xml"
+        return beside if beside.is_file() else None
+    if not Path(scene).is_file():
+        from .errors import InputError
+
+        raise InputError(scene, None, "does not exist or is not a file (a scene MJCF .xml)")
+    return Path(scene)

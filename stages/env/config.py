@@ -110,18 +110,27 @@ def default_config(task: str, hand: str) -> ConfigDict:
 
 def load_config(task: str, hand: str, path: str | Path | None = None) -> ConfigDict:
     """Default config with YAML overrides from ``path`` or ``configs/<task>-<hand>.yaml`` if present."""
-    c = default_config(task, hand)
-    p = Path(path) if path is not None else CONFIG_DIR / f"{task}-{hand}.yaml"
-    if p.exists():
-        # only when overrides exist (the GPU image may lack pyyaml)
-        from stages.common.errors import InputError
-        from stages.common.yaml_file import read_yaml_mapping
+    return with_yaml_overrides(default_config(task, hand), path, CONFIG_DIR / f"{task}-{hand}.yaml")
 
-        try:
-            c = apply_overrides(c, read_yaml_mapping(p, empty_ok=True))
-        except KeyError as e:
-            raise InputError(p, None, str(e.args[0])) from None
-    return c
+
+def with_yaml_overrides(c: ConfigDict, path: str | Path | None, default_path: Path) -> ConfigDict:
+    """``c`` with the overrides of the YAML file ``path`` (which must exist) or, without one, of
+    ``default_path`` where that exists; an unknown key fails naming the file and the key."""
+    p = Path(path) if path is not None else default_path
+    if not p.exists():
+        if path is None:
+            return c
+        from stages.common.errors import InputError
+
+        raise InputError(p, None, "does not exist (a YAML file of config overrides)")
+    # only when overrides exist (the GPU image may lack pyyaml)
+    from stages.common.errors import InputError
+    from stages.common.yaml_file import read_yaml_mapping
+
+    try:
+        return apply_overrides(c, read_yaml_mapping(p, empty_ok=True))
+    except KeyError as e:
+        raise InputError(p, None, str(e.args[0])) from None
 
 
 def apply_overrides(c: ConfigDict, over: dict) -> ConfigDict:

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from stages.common.artifacts import check_output, provenance, read_npz, write_json
-from stages.common.cli import Command, force_option, run_cli, seed_option
+from stages.common.cli import Command, force_option, run_cli, scene_for_reference, seed_option
 from stages.common.errors import InputError
 
 
@@ -50,10 +50,7 @@ def main(reference: Path, policy: Path | None, zero_residual: bool, out: Path, n
     check_output(png, force)
     meta = read_npz(reference, "reference").meta
     task, hand = meta["task"], meta["hand"]
-    if scene is None and (reference.parent / "scene.xml").is_file():
-        scene = reference.parent / "scene.xml"
-    if scene is not None and not scene.is_file():
-        raise InputError(scene, None, "does not exist or is not a file (a scene MJCF .xml)")
+    scene = scene_for_reference(reference, scene)
     bundle = read_policy(policy) if policy is not None else None
     if bundle is not None:
         if (bundle.meta["task"], bundle.meta["hand"]) != (task, hand):

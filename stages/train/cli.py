@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from stages.common.artifacts import check_output, read_npz
-from stages.common.cli import Command, force_option, run_cli, seed_option
+from stages.common.cli import Command, force_option, run_cli, scene_for_reference, seed_option
 from stages.common.errors import InputError
 
 
@@ -49,10 +49,7 @@ def main(reference: Path, out: Path, scene: Path | None, env_config: Path | None
     check_output(out / "training.png", force)
     meta = read_npz(reference, "reference").meta
     task, hand = meta["task"], meta["hand"]
-    if scene is None and (reference.parent / "scene.xml").is_file():
-        scene = reference.parent / "scene.xml"
-    if scene is not None and not scene.is_file():
-        raise InputError(scene, None, "does not exist or is not a file (a scene MJCF .xml)")
+    scene = scene_for_reference(reference, scene)
     env_cfg = load_config(task, hand, env_config)
     ppo_cfg = load_ppo_config(task, hand, ppo_config)
     for key, val in (("num_timesteps", num_timesteps), ("num_envs", num_envs), ("num_evals", num_evals)):

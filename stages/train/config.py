@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from stages.env.config import HANDS, TASKS, ConfigDict, apply_overrides
+from stages.env.config import HANDS, TASKS, ConfigDict, with_yaml_overrides
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
@@ -49,19 +49,7 @@ def default_ppo_config(task: str, hand: str) -> ConfigDict:
 
 def load_ppo_config(task: str, hand: str, path: str | Path | None = None) -> ConfigDict:
     """Default PPO config with YAML overrides from ``path`` or ``configs/<task>-<hand>.yaml``."""
-    from stages.common.errors import InputError
-    from stages.common.yaml_file import read_yaml_mapping
-
-    c = default_ppo_config(task, hand)
-    p = Path(path) if path is not None else CONFIG_DIR / f"{task}-{hand}.yaml"
-    if p.exists():
-        try:
-            c = apply_overrides(c, read_yaml_mapping(p, empty_ok=True))
-        except KeyError as e:
-            raise InputError(p, None, str(e.args[0])) from None
-    elif path is not None:
-        raise InputError(p, None, "does not exist (a YAML file of PPO config overrides)")
-    return c
+    return with_yaml_overrides(default_ppo_config(task, hand), path, CONFIG_DIR / f"{task}-{hand}.yaml")
 
 
 def check_ppo_config(c: ConfigDict, source: str = "ppo config") -> None:
