@@ -39,6 +39,7 @@ help:
 	@echo "make render TASK=scissors HAND=leap runs/<task>-<hand>/reference.mp4 + .png (RENDER_OPTS=\"--track\")"
 	@echo "make bench-gpu                      MJX physics and env throughput (on a GPU machine)"
 	@echo "make train TASK=scissors HAND=leap  residual PPO (GPU) -> runs/<task>-<hand>/policy/ (TRAIN_OPTS=...)"
+	@echo "make evaluate / make replay         the policy / the bare reference in N env episodes -> evaluation.json / replay.json"
 
 setup:
 	$(PYTHON) -m venv $(VENV)
@@ -78,6 +79,19 @@ train: $(RUN)/policy/policy.npz
 
 $(RUN)/policy/policy.npz: $(RUN)/reference.npz $(RUN)/scene.xml
 	$(BIN)/regrind-train $< --scene $(RUN)/scene.xml --out $(RUN)/policy --seed $(SEED) --force $(TRAIN_OPTS)
+
+# N episodes in the tracking env: the trained policy (evaluation.json) or the bare reference
+# replayed by the PD controllers (replay.json, runs on CPU: where does the reference break?)
+EVAL_OPTS ?=
+.PHONY: evaluate replay
+evaluate: $(RUN)/evaluation.json
+replay: $(RUN)/replay.json
+
+$(RUN)/evaluation.json: $(RUN)/policy/policy.npz $(RUN)/reference.npz
+	$(BIN)/regrind-evaluate $(RUN)/reference.npz --policy $< --out $@ --seed $(SEED) --force $(EVAL_OPTS)
+
+$(RUN)/replay.json: $(RUN)/reference.npz $(RUN)/scene.xml
+	$(BIN)/regrind-evaluate $< --zero-residual --out $@ --seed $(SEED) --force $(EVAL_OPTS)
 
 test:
 	$(BIN)/python -m pytest -n 2 --dist loadfile -q
