@@ -144,9 +144,9 @@ def test_bad_input_is_one_line(pair, trained, tmp_path):
 
 
 def test_evaluate_policy_report(pair, trained, tmp_path):
-    """regrind-evaluate with the toy policy on the still reference (60 frames at 120 Hz): the
-    object rests and stays tracked, every episode runs to the demo's end, which the env reaches
-    after ceil(59 / 4) = 15 policy steps; nothing is lifted, so no scissors success."""
+    """regrind-evaluate with the toy policy on the test reference (60 frames at 120 Hz, the object
+    lifted along a line): every episode runs to the demo's end, which the env reaches after
+    ceil(59 / 4) = 15 policy steps; the hand lifts nothing, so no scissors success."""
     from stages.common.artifacts import read_json
     from stages.evaluate.cli import main
 
@@ -159,7 +159,11 @@ def test_evaluate_policy_report(pair, trained, tmp_path):
     assert d["num_episodes"] == 3 and d["episode_length_steps"] == [15, 15, 15]
     assert d["ends"]["demo_end_or_time_limit"] == 3 and d["episode_termination"] == ["", "", ""]
     assert d["success_rate"] == 0.0 and d["episode_success"] == [False] * 3
-    assert d["keypoint_error_mean_m"] < 0.03 and d["keypoint_error_p95_m"] >= d["keypoint_error_median_m"]
+    # the reference lifts the object 0.1 m over its 60 frames (reference_helpers) while the object
+    # rests on the table: at policy step k the error is about 0.1 min(4k, 59) / 59, mean 0.054 m
+    lift = np.mean([0.1 * min(4 * k, 59) / 59 for k in range(1, 16)])
+    assert d["keypoint_error_mean_m"] == pytest.approx(lift, abs=0.01)
+    assert d["keypoint_error_p95_m"] >= d["keypoint_error_median_m"]
     assert d["episode_length_mean_s"] == pytest.approx(15 * 4 / 120)
     assert rep.meta["policy"].endswith("policy.npz") and rep.meta["settings"] == "evaluation"
     assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
