@@ -17,7 +17,6 @@ import argparse
 import json
 import os
 import platform
-import re
 import sys
 import time
 from pathlib import Path
@@ -31,20 +30,12 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / ".jax_cache"))
 PAIRS = ("scissors-leap", "screwdriver-leap", "scissors-wuji", "screwdriver-wuji")
 
 
-def strong(tree):
-    """Leaves as strongly typed arrays, so that a program compiled for them also takes its own
-    outputs (scan carries come back strongly typed)."""
-    import jax
-    import jax.numpy as jnp
-
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
-
-
-def apply_overrides(cfg, overrides: list[str]) -> dict:
-    """``KEY=VALUE`` (dotted config path, Python literal value) applied to ``cfg``; returns them."""
+def parse_overrides(overrides: list[str]) -> tuple[dict, dict]:
+    """``KEY=VALUE`` items (dotted config path, Python literal value) -> (nested mapping for
+    ``stages.env.config.apply_overrides``, flat {key: value} for the results file)."""
     import ast
 
-    applied = {}
+    nested, flat = {}, {}
     for item in overrides:
         key, sep, raw = item.partition("=")
         if not sep:
@@ -54,30 +45,32 @@ def apply_overrides(cfg, overrides: list[str]) -> dict:
         except (ValueError, SyntaxError):
             val = raw
         *parents, leaf = key.split(".")
-        node = cfg
+        node = nested
         for name in parents:
-            node = node[name]
-        if leaf not in node:
-            raise SystemExit(f"error: --set '{item}': the env config has no key '{key}'")
+            node = node.setdefault(name, {})
         node[leaf] = val
-        applied[key] = val
-    return applied
+        flat[key] = val
+    return nested, flat
 
 
 def bench_pair(pair: str, runs: Path, num_envs: int, steps: int, repeats: int, randomize: bool = True,
                overrides: list[str] = ()) -> dict:
     import jax
     import jax.numpy as jnp
-    from gpu_lock import exclusive_accelerator
+    from gpu_lock import exclusive_accelerator, strong
 
-    from stages.env.config import default_config
+    from stages.env.config import apply_overrides, default_config
     from stages.env.tracking import make_env, wrap_for_training
 
     task, hand = pair.split("-")
     cfg = default_config(task, hand)
     cfg.randomize.enabled = randomize
     cfg.curriculum.time_scale = 0.0  # full gravity and pushes from the first step (the hardest physics)
-    applied = apply_overrides(cfg, list(overrides))
+    nested, applied = parse_overrides(list(overrides))
+    try:
+        cfg = apply_overrides(cfg, nested)
+    except KeyError as e:
+        raise SystemExit(f"error: --set: {e.args[0]}") from None
     scene = runs / pair / "scene.xml"
     ref = runs / pair / "reference.npz"
     t0 = time.perf_counter()
@@ -182,7 +175,9 @@ def main(argv=None):
     repeats = 1 if args.quick else args.repeats
     dev = jax.devices()[0]
     kind = dev.device_kind
-    slug = re.sub(r"[^A-Za-z0-9]+", "_", kind).strip("_").lower() + ("_quick" if args.quick else "")
+    from merge_results import slug as device_slug
+
+    slug = device_slug(kind) + ("_quick" if args.quick else "")
     out = args.out or ROOT / "benchmarks" / "results" / f"env_{slug}.json"
     doc = {"benchmark": "env policy steps/s (Vmap+Episode+SelfReset wrappers, random actions in [-1, 1])",
            "device": kind, "platform": dev.platform, "jax": jax.__version__, "python": platform.python_version(),

@@ -24,7 +24,6 @@ import glob
 import json
 import os
 import platform
-import re
 import sys
 import time
 import xml.etree.ElementTree as ET
@@ -125,10 +124,7 @@ def bench_scene(m, batches, steps, seed=0):
         (dd, ctrl), _ = jax.lax.scan(one, (dd, ctrl), jax.random.split(key, steps))
         return dd, ctrl
 
-    from gpu_lock import exclusive_accelerator
-
-    def strong(tree):  # strongly typed leaves: the compiled program then also takes its own outputs
-        return jax.tree_util.tree_map(lambda x: jp.asarray(x, dtype=jp.asarray(x).dtype), tree)
+    from gpu_lock import exclusive_accelerator, strong
 
     rows = []
     for B in batches:
@@ -194,7 +190,9 @@ def main(argv=None):
                "jax": jax.__version__, "mujoco": mujoco.__version__, "host": platform.node(),
                "steps_per_call": steps, "quick": bool(args.quick),
                "matmul_precision": args.matmul_precision or "jax default", "scenes": {}}
-    out = args.out or RESULTS / f"mjx_physics_{re.sub(r'[^A-Za-z0-9]+', '_', kind).strip('_').lower()}{'_quick' if args.quick else ''}.json"
+    from merge_results import slug
+
+    out = args.out or RESULTS / f"mjx_physics_{slug(kind)}{'_quick' if args.quick else ''}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.exists() and not args.fresh:
         # runs of some scenes at a time add up: keep other scenes measured on the same device kind

@@ -14,7 +14,6 @@ import argparse
 import json
 import os
 import platform
-import re
 import sys
 from pathlib import Path
 
@@ -57,8 +56,9 @@ def main(argv=None):
            "env_steps": res.env_steps, "training_env_steps_per_s": sps,
            "curve": [{k: v for k, v in r.items() if k.startswith("eval/") or k in ("env_steps", "walltime_s")}
                      for r in res.history]}
-    slug = re.sub(r"[^A-Za-z0-9]+", "_", kind).strip("_").lower()
-    out = ROOT / "benchmarks" / "results" / f"train_{slug}.json"
+    from merge_results import slug
+
+    out = ROOT / "benchmarks" / "results" / f"train_{slug(kind)}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {out}")

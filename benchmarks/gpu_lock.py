@@ -26,3 +26,12 @@ def exclusive_accelerator(path: str = LOCK_PATH):
             yield time.perf_counter() - t0
         finally:
             fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def strong(tree):
+    """Leaves as strongly typed arrays, so that a program compiled ahead of time for them also
+    takes its own outputs (scan carries come back strongly typed)."""
+    import jax
+    import jax.numpy as jnp
+
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
