@@ -174,17 +174,25 @@ def make_network_factory(network: Mapping[str, Any]):
         distribution_type=network["distribution"])
 
 
-def params_template(network: Mapping[str, Any], seed: int = 0) -> tuple:
-    """A freshly initialised (normalizer, policy, value) with the structure brax's PPO uses."""
-    import jax
-    import jax.numpy as jnp
+def _brax_networks(network: Mapping[str, Any]):
+    """brax's PPONetworks for a network description, with its observation normaliser."""
     from brax.training import types as btypes
-    from brax.training.acme import running_statistics, specs
+    from brax.training.acme import running_statistics
 
     sizes = {k: (int(v),) for k, v in network["observation_size"].items()}
     normalize = running_statistics.normalize if network.get("normalize_observations", True) else \
         btypes.identity_observation_preprocessor
-    nets = make_network_factory(network)(sizes, int(network["action_size"]), preprocess_observations_fn=normalize)
+    return make_network_factory(network)(sizes, int(network["action_size"]), preprocess_observations_fn=normalize)
+
+
+def params_template(network: Mapping[str, Any], seed: int = 0) -> tuple:
+    """A freshly initialised (normalizer, policy, value) with the structure brax's PPO uses."""
+    import jax
+    import jax.numpy as jnp
+    from brax.training.acme import running_statistics, specs
+
+    sizes = {k: (int(v),) for k, v in network["observation_size"].items()}
+    nets = _brax_networks(network)
     k1, k2 = jax.random.split(jax.random.PRNGKey(seed))
     norm = running_statistics.init_state({k: specs.Array(v, jnp.dtype("float32")) for k, v in sizes.items()})
     return norm, nets.policy_network.init(k1), nets.value_network.init(k2)
@@ -192,15 +200,9 @@ def params_template(network: Mapping[str, Any], seed: int = 0) -> tuple:
 
 def make_brax_policy(network: Mapping[str, Any], params: tuple, deterministic: bool = True):
     """brax's inference function for restored params: ``policy(obs, key) -> (action, extras)``."""
-    from brax.training import types as btypes
-    from brax.training.acme import running_statistics
     from brax.training.agents.ppo import networks as ppo_networks
 
-    sizes = {k: (int(v),) for k, v in network["observation_size"].items()}
-    normalize = running_statistics.normalize if network.get("normalize_observations", True) else \
-        btypes.identity_observation_preprocessor
-    nets = make_network_factory(network)(sizes, int(network["action_size"]), preprocess_observations_fn=normalize)
-    return ppo_networks.make_inference_fn(nets)(params, deterministic=deterministic)
+    return ppo_networks.make_inference_fn(_brax_networks(network))(params, deterministic=deterministic)
 
 
 # --------------------------------------------------------------------------------------------

@@ -39,11 +39,15 @@ HANDS = ("leap", "wuji")
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
-def default_config(task: str, hand: str) -> ConfigDict:
+def check_pair(task: str, hand: str) -> None:
     if task not in TASKS:
         raise ValueError(f"task '{task}': expected one of {TASKS}")
     if hand not in HANDS:
         raise ValueError(f"hand '{hand}': expected one of {HANDS}")
+
+
+def default_config(task: str, hand: str) -> ConfigDict:
+    check_pair(task, hand)
     leap = hand == "leap"
     c = ConfigDict()
     c.task, c.hand = task, hand

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from stages.common.artifacts import check_output, read_npz
+from stages.common.artifacts import read_npz
 from stages.common.cli import Command, force_option, run_cli, scene_for_reference, seed_option
 from stages.common.errors import InputError
 
@@ -40,13 +40,10 @@ def main(reference: Path, out: Path, scene: Path | None, env_config: Path | None
     from stages.env.config import load_config
 
     from .config import check_ppo_config, load_ppo_config
-    from .train import plot_history, train_policy
+    from .train import train_policy
 
     if out.exists() and not out.is_dir():
         raise InputError(out, None, "exists and is not a folder (--out is the output folder)")
-    policy_path = out / "policy.npz"
-    check_output(policy_path, force, ".npz", inputs=[reference] + ([resume] if resume else []))
-    check_output(out / "training.png", force)
     meta = read_npz(reference, "reference").meta
     task, hand = meta["task"], meta["hand"]
     scene = scene_for_reference(reference, scene)
@@ -57,11 +54,8 @@ def main(reference: Path, out: Path, scene: Path | None, env_config: Path | None
             ppo_cfg[key] = val
     check_ppo_config(ppo_cfg, str(ppo_config or "--num-* options"))
     bundle = read_policy(resume) if resume is not None else None
-    click.echo(f"training {task}-{hand}: {ppo_cfg.num_timesteps:,d} steps, {ppo_cfg.num_envs} envs, "
-               f"{ppo_cfg.num_evals} evaluations -> {out}")
     res = train_policy(task, hand, reference, out, env_cfg, ppo_cfg, scene_xml=scene, seed=seed, resume=bundle,
                        force=force, log=click.echo, max_walltime_s=max_walltime)
-    plot_history(res.history, out / "training.png")
     click.echo(f"wrote {res.policy_path}, {res.metrics_path} and {out / 'training.png'} ({res.env_steps:,d} env steps)")
 
 

@@ -11,16 +11,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from stages.env.config import HANDS, TASKS, ConfigDict, with_yaml_overrides
+from stages.env.config import ConfigDict, check_pair, with_yaml_overrides
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
 def default_ppo_config(task: str, hand: str) -> ConfigDict:
-    if task not in TASKS:
-        raise ValueError(f"task '{task}': expected one of {TASKS}")
-    if hand not in HANDS:
-        raise ValueError(f"hand '{hand}': expected one of {HANDS}")
+    check_pair(task, hand)
     return ConfigDict(dict(
         num_timesteps=200_000_000,
         num_envs=4096,

@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from stages.common.artifacts import atomic_path, provenance, write_npz
+from stages.common.artifacts import atomic_path, check_output, provenance, write_npz
 from stages.common.errors import InputError
 from stages.common.policy import (
     PolicyBundle,
@@ -80,7 +80,7 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
                  ppo_cfg: ConfigDict, scene_xml: str | Path | None = None, seed: int = 0,
                  resume: PolicyBundle | None = None, force: bool = False,
                  log: Callable[[str], None] = print, max_walltime_s: float | None = None) -> TrainResult:
-    """Train a residual policy; writes ``out_dir/policy.npz`` and ``out_dir/metrics.jsonl``.
+    """Train a residual policy; writes ``out_dir/policy.npz``, ``metrics.jsonl`` and ``training.png``.
 
     ``max_walltime_s``: stop at the first evaluation after this many seconds (a cluster's time
     limit); the bundle then holds that evaluation's parameters with ``complete: false``."""
@@ -93,8 +93,13 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
     jax_compat.install()
     check_ppo_config(ppo_cfg)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     policy_path, metrics_path = out_dir / "policy.npz", out_dir / "metrics.jsonl"
+    # an existing bundle is kept unless force; a resumed bundle is never the output
+    check_output(policy_path, force, ".npz", inputs=[reference] + ([resume.path] if resume is not None else []))
+    check_output(out_dir / "training.png", force)
+    log(f"training {task}-{hand}: {ppo_cfg.num_timesteps:,d} steps, {ppo_cfg.num_envs} envs, "
+        f"{ppo_cfg.num_evals} evaluations -> {out_dir}")
+    out_dir.mkdir(parents=True, exist_ok=True)
     offset = 0
     if resume is not None:
         offset = int(resume.meta.get("env_steps", 0))
@@ -163,6 +168,7 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
     with atomic_path(metrics_path, force=True) as tmp:
         tmp.write_text(metrics_tmp.read_text())
     metrics_tmp.unlink()
+    plot_history(history, out_dir / "training.png")
     return TrainResult(policy_path, metrics_path, state["steps"], history, params, complete)
 
 
