@@ -2,7 +2,9 @@
 
 import json
 import re
+import sys
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -177,3 +179,128 @@ def test_meta_task_is_checked_against_the_registry(monkeypatch):
             check_meta(name, schema, {"task": 3})
     monkeypatch.setattr(pairs, "tasks", lambda: ("hammer", "scissors", "screwdriver"))
     check_meta("reference", {"meta": {"type": "object", "properties": {"task": prop}}}, {"task": "hammer"})
+
+
+
+# --------------------------------------------------------------------------------------------
+# outputs written together (an artifact and its plots), killed or interrupted while put in place
+
+
+def _seed(path):
+    """The provenance seed of a demo, read without finishing the interrupted writes beside it."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        for rec in make_reader(f).iter_metadata():
+            if rec.name == "regrind.header":
+                return json.loads(rec.metadata["json"])["provenance"]["seed"]
+
+
+def _state(outs):
+    """The seed each file of a set written by `write_set` was written with."""
+    return [_seed(outs[0])] + [int(p.read_text().split()[-1]) for p in outs[1:]]
+
+
+@pytest.fixture
+def written_set(tmp_path):
+    """A demo and two companion files (one in another folder), written together with seed 0."""
+    from interrupt_helpers import write_set
+
+    src = write_demo(tmp_path / "src.mcap", _demo(), provenance("test"))
+    outs = [tmp_path / "out" / "demo.mcap", tmp_path / "out" / "demo.dat", tmp_path / "other" / "demo.dat"]
+    write_set(src, 0, *outs)
+    assert _state(outs) == [0, 0, 0]
+    return src, outs
+
+
+def _kill_set(src, outs, signal_name, name):
+    from interrupt_helpers import WRITE_SET, run_killed
+
+    return run_killed([sys.executable, "-c", WRITE_SET, src, 1, *outs], signal_name, name, timeout=60)
+
+
+def test_a_set_killed_during_its_renames_is_completed_by_the_next_reader_or_writer(written_set):
+    """SIGKILL just before the artifact's rename (the last one): its plots are new and it is still
+    the previous one, with the journals saying so; the next read of it, or the next output check in
+    either folder, finishes the renames before anything else."""
+    from interrupt_helpers import hidden, write_set
+
+    from stages.common.artifacts import check_output
+
+    src, outs = written_set
+    for finish in (lambda: read_demo(outs[0]), lambda: check_output(outs[2], True)):
+        r = _kill_set(src, outs, "SIGKILL", "demo.mcap")
+        assert r.returncode == -9, r.stdout + r.stderr
+        assert _state(outs) == [0, 1, 1]
+        assert [n.endswith(".commit") for n in hidden(outs[2].parent)] == [True]
+        finish()
+        assert _state(outs) == [1, 1, 1]
+        assert hidden(outs[0].parent) == hidden(outs[2].parent) == []
+        write_set(src, 0, *outs)
+
+
+def test_a_set_killed_before_its_commit_keeps_the_previous_files(written_set):
+    """SIGKILL just before the commit journal's rename (every new file complete, the other folder's
+    journal in place): nothing was decided, so the next check in the other folder removes every
+    temporary file of the set; the next one beside the artifact its unfinished journal."""
+    from interrupt_helpers import hidden
+
+    from stages.common.artifacts import check_output
+
+    src, outs = written_set
+    r = _kill_set(src, outs, "SIGKILL", ".demo.mcap.*.commit")
+    assert r.returncode == -9, r.stdout + r.stderr
+    assert _state(outs) == [0, 0, 0]
+    assert len(hidden(outs[0].parent)) == 3 and len(hidden(outs[2].parent)) == 2  # temporaries and journals
+    check_output(outs[2], True)
+    assert [n.endswith(".commit.tmp") for n in hidden(outs[0].parent)] == [True] and hidden(outs[2].parent) == []
+    read_demo(outs[0])
+    assert hidden(outs[0].parent) == [] and _state(outs) == [0, 0, 0]
+
+
+@pytest.mark.parametrize("name, seed", [(".demo.mcap.*.commit", 0), ("demo.dat", 1)])
+def test_a_set_interrupted_while_put_in_place_is_all_previous_or_all_new(written_set, name, seed):
+    """SIGINT (a Ctrl-C) just before the commit: all previous; during the renames: they are
+    finished first. Either way nothing is left beside the files."""
+    from interrupt_helpers import hidden
+
+    src, outs = written_set
+    r = _kill_set(src, outs, "SIGINT", name)
+    assert r.returncode == -2 and "KeyboardInterrupt" in r.stderr, r.stdout + r.stderr
+    assert _state(outs) == [seed] * 3
+    assert hidden(outs[0].parent) == hidden(outs[2].parent) == []
+
+
+def test_writability_probe_has_its_own_name_and_never_stays(tmp_path, monkeypatch):
+    """The probe check_writable creates is named by the pid and thread (two runs at once never
+    share it) and is removed even by a Ctrl-C right after it was created; one a killed process
+    left is removed by the next check there, one of a running process is not touched."""
+    import os
+    import subprocess
+    import threading
+
+    from stages.common import artifacts
+
+    opened = []
+    real_open, real_close = os.open, os.close
+    monkeypatch.setattr(os, "open", lambda p, *a: opened.append(Path(p).name) or real_open(p, *a))
+    artifacts.check_writable(tmp_path / "x.npz")
+    assert opened == [f".regrind-probe.{os.getpid()}.{threading.get_ident()}.tmp"]
+    assert list(tmp_path.iterdir()) == []
+
+    def interrupted(fd):
+        real_close(fd)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "close", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        artifacts.check_writable(tmp_path / "x.npz")
+    monkeypatch.setattr(os, "close", real_close)
+    assert list(tmp_path.iterdir()) == []
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    (tmp_path / f".regrind-probe.{dead}.1.tmp").touch()
+    (tmp_path / f".regrind-probe.{os.getppid()}.1.tmp").touch()
+    artifacts.check_writable(tmp_path / "x.npz")
+    assert [p.name for p in tmp_path.iterdir()] == [f".regrind-probe.{os.getppid()}.1.tmp"]

@@ -95,7 +95,7 @@ def _points(calls, before=3, after=10):
 def assert_interrupt_safe(cli, old_args, new_args, out_dir, before=3, after=10):
     """Write the previous output with ``old_args``; then interrupt a run of ``new_args --force``
     at many points: every time, exit 1 ('Aborted!'), the same files as before and each one its
-    previous or its new bytes (no partial and no temporary file)."""
+    previous or its new bytes (no partial and no temporary file), all of them previous or all new."""
     r = CliRunner().invoke(cli, [str(a) for a in old_args])
     assert r.exit_code == 0, r.output
     old = _files(out_dir)
@@ -123,6 +123,9 @@ def assert_interrupt_safe(cli, old_args, new_args, out_dir, before=3, after=10):
         assert set(now) == set(old), (at, sorted(set(now) ^ set(old)))
         for f, data in now.items():
             assert data in (old[f], new[f]), f"{f} is neither its previous nor its new version (call {at})"
+        # the files of one run belong together (an artifact and its report or plot)
+        assert now in (old, new), f"previous {sorted(f for f in now if now[f] == old[f] != new[f])} beside new " \
+                                  f"{sorted(f for f in now if now[f] == new[f] != old[f])} (call {at})"
     assert fired >= len(points) - 1, (fired, points, calls.n)
     return old, new, points
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from stages.common.artifacts import atomic_path, check_output, provenance, read_npz, write_npz
+from stages.common.artifacts import atomic_path, check_output, provenance, read_npz, write_npz, written_together
 from stages.common.cli import Command, force_option, run_cli, scene_for_reference, seed_option
 from stages.common.errors import InputError
 from stages.common.scene_check import reference_scene_model
@@ -55,7 +55,8 @@ def main(reference: Path, out: Path, num: int, scene: Path | None, max_dxy: floa
                 "use_index": int(meta["use_index"]), "rate_hz": float(meta["rate_hz"]), "plot": png.name}
     inputs = [reference] + ([scene_path] if scene_path is not None else [])
     prov = provenance("augment", {"num": num, "max_dxy": max_dxy, "max_dpsi_deg": max_dpsi}, inputs, seed)
-    write_npz(out, "augment", res, prov, out_meta, force=force)
-    with atomic_path(png, force=True) as tmp:  # (refused above unless --force)
-        plot_augmented(res, art.data, meta, tmp)
+    with written_together():  # augment.npz and its plot: both previous or both new
+        write_npz(out, "augment", res, prov, out_meta, force=force)
+        with atomic_path(png, force=True) as tmp:  # (refused above unless --force)
+            plot_augmented(res, art.data, meta, tmp)
     click.echo(f"wrote {out} ({num} samples) and {png}")

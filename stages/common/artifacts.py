@@ -14,8 +14,10 @@ Every artifact carries a header::
 - JSON: the header's keys sit at the top level beside ``data``.
 
 Writes go to a temporary file in the target folder and are renamed into place, so a crash never
-leaves half an artifact; an existing output is kept unless ``force``. Files are byte-for-byte
-reproducible: no wall-clock times are written.
+leaves half an artifact; an existing output is kept unless ``force``. The files of one command
+(an artifact and its report or plot) are written inside `written_together` and put in place
+together: a run interrupted at any point leaves all of them previous or all of them new (see
+`written_together`). Files are byte-for-byte reproducible: no wall-clock times are written.
 """
 
 from __future__ import annotations
@@ -162,21 +164,133 @@ class Artifact:
 @contextlib.contextmanager
 def atomic_path(path: str | Path, force: bool = False, kind: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it into place if the block succeeds
-    (``kind``: the artifact kind written, see `check_output`)."""
+    (``kind``: the artifact kind written, see `check_output`). Inside a `written_together` block
+    the finished temporary file waits for the block's end and is put in place with the others."""
     path = Path(path)
     check_output(path, force, kind=kind)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".tmp", dir=path.parent)
     os.close(fd)
-    tmp_path = Path(tmp)
+    tmp_path: Path | None = Path(tmp)
+    group = _GROUPS[-1] if _GROUPS else None
     try:
         yield tmp_path
         if tmp_path.exists():
             _umask_mode(tmp_path)
-        os.replace(tmp_path, path)
+        if group is None:
+            os.replace(tmp_path, path)
+        else:
+            group.append((tmp_path, path))
+            tmp_path = None
     finally:
-        if tmp_path.exists():
+        if tmp_path is not None and tmp_path.exists():
             tmp_path.unlink()
+
+
+# the finished temporary files of the open `written_together` blocks (innermost last): (tmp, final)
+_GROUPS: list[list[tuple[Path, Path]]] = []
+
+
+@contextlib.contextmanager
+def written_together() -> Iterator[None]:
+    """The outputs written inside this block (`atomic_path`: artifacts, plots, scenes) are put in
+    place together at its end, or none is. An error or a Ctrl-C inside the block removes their
+    temporary files (the previous outputs stay). At the end a journal
+    ``.<first output>.<pid>.commit`` listing the renames is put beside the first output (one
+    beside the outputs of each other folder, written before it) and the renames are done, the first
+    output (the artifact a Makefile waits for) last; a Ctrl-C during them finishes them first.
+    Once that journal exists the new set is decided: a kill (SIGKILL) during the renames leaves it,
+    and the next command that writes or reads a file in that folder completes the renames
+    (`finish_interrupted_writes`); a kill before it leaves only temporary files, which are removed."""
+    group: list[tuple[Path, Path]] = []
+    _GROUPS.append(group)
+    journal = None
+    try:
+        try:
+            yield
+        finally:
+            _GROUPS.remove(group)
+        if len(group) == 1:
+            os.replace(*group[0])
+        elif group:
+            journal = _journal(group)
+            _write_journals(journal)
+            _roll_forward(journal)
+    except BaseException:
+        if journal is not None and Path(journal["commit"]).exists():
+            _roll_forward(journal)  # decided: finish what a Ctrl-C stopped, then let it end the run
+        raise
+    finally:
+        if journal is None or not Path(journal["commit"]).exists():  # (no-op once rolled forward)
+            for tmp, _ in group:
+                tmp.unlink(missing_ok=True)
+            for j in journal["journals"] if journal else ():
+                Path(j).unlink(missing_ok=True)
+                Path(j + ".tmp").unlink(missing_ok=True)
+
+
+_JOURNAL_SUFFIX = ".commit"
+
+
+def _journal(group: list[tuple[Path, Path]]) -> dict:
+    """The journal of a `written_together` group: the renames, the first output (the artifact) last
+    (while it is still the previous one, make, which waits for it, runs the stage again), and the
+    journal files: one beside the outputs of each folder but the first output's, then the first
+    output's (the commit journal)."""
+    pid = os.getpid()
+    first: dict[Path, str] = {}
+    for _, final in group:
+        first.setdefault(final.parent.absolute(), final.name)
+    journals = [str(folder / f".{name}.{pid}{_JOURNAL_SUFFIX}") for folder, name in first.items()]
+    renames = [[str(tmp.absolute()), str(final.absolute())] for tmp, final in reversed(group)]
+    return {"commit": journals[0], "journals": journals[1:] + journals[:1], "renames": renames}
+
+
+def _write_journals(journal: Mapping[str, Any]) -> None:
+    """Put the journal files in place in order (each complete before its rename): the commit
+    journal, last, decides the new set."""
+    for j in journal["journals"]:
+        Path(j + ".tmp").write_text(json.dumps(journal, indent=1) + "\n")
+        os.replace(j + ".tmp", j)
+
+
+def _roll_forward(doc: Mapping[str, Any]) -> None:
+    """Do the renames of a committed journal that are not done yet, then remove its journals (the
+    commit journal last)."""
+    for tmp, final in doc["renames"]:
+        with contextlib.suppress(FileNotFoundError):  # (done already)
+            os.replace(tmp, final)
+    for j in doc["journals"]:
+        Path(j).unlink(missing_ok=True)
+
+
+def finish_interrupted_writes(folder: str | Path) -> None:
+    """Complete what a killed `written_together` left in ``folder``: a journal of a process that
+    no longer runs has its renames done when its commit journal exists (the new set was complete),
+    else (killed while writing the journals) its temporary files and it are removed."""
+    import re
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        return
+    pat = re.compile(rf"\..+\.(\d+){re.escape(_JOURNAL_SUFFIX)}(\.tmp)?")
+    for p in sorted(folder.iterdir()):
+        mt = pat.fullmatch(p.name)
+        if mt is None or _alive(int(mt.group(1))):
+            continue
+        if mt.group(2):  # a journal not yet in place: nothing was renamed
+            p.unlink(missing_ok=True)
+            continue
+        try:
+            doc = json.loads(p.read_text())
+        except FileNotFoundError:  # finished by a reader beside us
+            continue
+        if Path(doc["commit"]).exists():
+            _roll_forward(doc)
+        else:
+            for tmp, _ in doc["renames"]:
+                Path(tmp).unlink(missing_ok=True)
+            p.unlink(missing_ok=True)
 
 
 def temp_prefix(path: str | Path) -> str:
@@ -199,13 +313,16 @@ def remove_stale_temps(path: str | Path) -> None:
     """Remove what a killed run (SIGKILL, a crash) left beside ``path``: temporary files or folders
     ``.<name>.<pid>.<random>.tmp`` whose process no longer runs, and a capture folder's previous
     version ``.<name>.old.<pid>`` (put back at ``path`` if the kill came between synth's two
-    renames, else removed). A Ctrl-C cleans up itself; a kill cannot, so the next write does."""
+    renames, else removed). A Ctrl-C cleans up itself; a kill cannot, so the next write does.
+    First, what a killed `written_together` left in that folder is completed or removed
+    (`finish_interrupted_writes`)."""
     import re
     import shutil
 
     path = Path(path)
     if not path.parent.is_dir():
         return
+    finish_interrupted_writes(path.parent)
     pat = re.compile(rf"\.{re.escape(path.name)}\.(?:old\.(\d+)|(\d+)\.[a-z0-9_]+\.tmp)")
     for p in path.parent.iterdir():
         mt = pat.fullmatch(p.name)
@@ -299,7 +416,11 @@ def _file_kind(path: Path) -> str | None:
 
 def check_writable(path: str | Path, folder: bool = False) -> None:
     """Fail (before any work) when the output ``path`` cannot be created: its nearest existing
-    folder is a file or cannot be written (checked by creating and removing a file there)."""
+    folder is a file or cannot be written (checked by creating and removing a probe file
+    ``.regrind-probe.<pid>.<thread>.tmp`` there: its own name in each process and thread, removed
+    whatever happens, even a Ctrl-C; one a kill left is removed by the next check there)."""
+    import threading
+
     path = Path(path).absolute()
     probes = [path] if folder and path.is_dir() else []
     parent = path.parent
@@ -308,12 +429,31 @@ def check_writable(path: str | Path, folder: bool = False) -> None:
     if not parent.is_dir():
         raise InputError(parent, None, f"is a file, not a folder: cannot write {path}")
     for d in [parent] + probes:
+        _remove_stale_probes(d)
+        probe = d / f"{PROBE_PREFIX}{os.getpid()}.{threading.get_ident()}.tmp"
         try:
-            fd, tmp = tempfile.mkstemp(prefix=".regrind-probe.", dir=d)
-            os.close(fd)
-            os.unlink(tmp)
+            try:
+                os.close(os.open(probe, os.O_WRONLY | os.O_CREAT, 0o600))
+            finally:
+                with contextlib.suppress(OSError):
+                    os.unlink(probe)
         except OSError as e:
             raise InputError(d, None, f"cannot be written ({e.strerror}): cannot write the output {path}") from None
+
+
+PROBE_PREFIX = ".regrind-probe."
+
+
+def _remove_stale_probes(folder: Path) -> None:
+    """Remove the writability probes that killed processes left in ``folder``."""
+    import re
+
+    pat = re.compile(rf"{re.escape(PROBE_PREFIX)}(\d+)\.\d+\.tmp")
+    with contextlib.suppress(OSError):  # (an unreadable folder is reported by the probe)
+        for p in folder.iterdir():
+            mt = pat.fullmatch(p.name)
+            if mt is not None and not _alive(int(mt.group(1))):
+                p.unlink(missing_ok=True)
 
 
 def _umask_mode(path: Path) -> None:
@@ -555,7 +695,13 @@ def read_artifact(path: str | Path, kind: str | None = None) -> Artifact:
 
 
 def _exists(path: Path, container: str | None = None, kind: str | None = None) -> None:
-    """The input is an existing file of ``container`` ("NPZ", "MCAP", "JSON"), judged by its first bytes."""
+    """The input is an existing file of ``container`` ("NPZ", "MCAP", "JSON"), judged by its first
+    bytes; first, the files a killed `written_together` left half in place beside it are completed."""
+    try:
+        finish_interrupted_writes(path.parent)
+    except OSError as e:
+        raise InputError(path, None, f"is one of the outputs of a killed command whose renames cannot be "
+                         f"finished ({e.strerror}: {e.filename}); run that command again") from None
     if not path.exists():
         raise InputError(path, None, "does not exist")
     want = f"a '{kind}' artifact" if kind else "a regrind artifact"

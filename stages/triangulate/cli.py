@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 from click.core import ParameterSource
 
-from stages.common.artifacts import check_output, provenance, write_json
+from stages.common.artifacts import check_output, provenance, write_json, written_together
 from stages.common.cli import Command, force_option, run_cli, seed_option
 from stages.common.demo import read_demo, write_demo
 from stages.common.errors import InputError
@@ -72,10 +72,11 @@ def main(demo, out, report_path, plot, max_gap, smooth, smooth_window, oneeuro_m
                          f"{src.num_frames} frames ({demo})")
     out_demo, res = triangulate_demo(src, config, source=demo)
     prov = provenance("triangulate", asdict(config), inputs=[demo], seed=seed)
-    write_demo(out, out_demo, prov, force=force)
-    write_json(report_path, "triangulation", res.report, prov, meta={"demo": str(out)}, force=force)
-    if plot:
-        plot_report(res.report, plot_path, force=force)
+    with written_together():  # the demo, its report and plot: all previous or all new
+        write_demo(out, out_demo, prov, force=force)
+        write_json(report_path, "triangulation", res.report, prov, meta={"demo": str(out)}, force=force)
+        if plot:
+            plot_report(res.report, plot_path, force=force)
     s = res.report["summary"]
     rp = s["reprojection_px"]
     click.echo(

@@ -1,0 +1,44 @@
+"""Real signals for interrupt tests: run a command in its own process group and have it signal
+itself (SIGINT like a Ctrl-C on a terminal, SIGKILL like a killed job) just before it renames a
+finished file into place (tests/kill_hook/sitecustomize.py)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+HOOK = Path(__file__).resolve().parent / "kill_hook"
+
+
+def run_killed(cmd, signal_name, name, timeout=300, **kwargs):
+    """Run ``cmd`` (a list; a str is Python code for ``python -c``) in a new process group from the
+    repository root, signalled with ``signal_name`` ("SIGINT", "SIGKILL") just before its first
+    rename into a file called ``name`` (a glob pattern); returns the CompletedProcess (text output)."""
+    if isinstance(cmd, str):
+        cmd = [sys.executable, "-c", cmd]
+    path = os.pathsep.join(p for p in (str(HOOK), str(REPO), str(HOOK.parent), os.environ.get("PYTHONPATH")) if p)
+    env = dict(os.environ, PYTHONPATH=path, REGRIND_TEST_KILL=f"{signal_name} {name}")
+    return subprocess.run([str(c) for c in cmd], cwd=REPO, env=env, capture_output=True, text=True,
+                          timeout=timeout, start_new_session=True, **kwargs)
+
+
+def hidden(folder):
+    """The names of the hidden files (temporary files, journals, probes) in ``folder``."""
+    return sorted(p.name for p in Path(folder).iterdir() if p.name.startswith("."))
+
+
+def write_set(src, seed, *outs):
+    """Write, together (`written_together`), the demo ``src`` as ``outs[0]`` (provenance seed
+    ``seed``) and a small text file at each other path of ``outs`` (an artifact and its plots)."""
+    from stages.common.artifacts import atomic_path, provenance, written_together
+    from stages.common.demo import read_demo, write_demo
+
+    with written_together():
+        write_demo(outs[0], read_demo(src), provenance("test", seed=int(seed)), force=True)
+        for p in outs[1:]:
+            with atomic_path(p, force=True) as tmp:
+                Path(tmp).write_text(f"plot of seed {seed}")
+
+
+WRITE_SET = "import sys; from interrupt_helpers import write_set; write_set(*sys.argv[1:])"
