@@ -83,12 +83,12 @@ def test_success_criteria_match_the_env():
         ang = rng.uniform(-0.5, 0.5) + np.linspace(0, -np.pi / 2, T) * (k > 1)
         quat = np.stack([np.cos(ang / 2), np.zeros(T), np.zeros(T), np.sin(ang / 2)], 1)
         theta = 0.5 * np.abs(np.sin(np.linspace(0, 2 * np.pi * (k % 3), T)))
-        assert judge("scissors", pos, quat, theta, 2.0) == bool(env_success.scissors_success(pos, quat, theta, 2.0))
+        assert judge("scissors", pos, quat, theta, 2.0) == bool(env_success.trajectory_success("scissors", pos, quat, theta, 2.0))
         up = np.array([np.cos(-np.pi / 4), np.sin(-np.pi / 4), 0, 0])  # body -y to world +z
         spin = np.linspace(0, (k + 1) * 1.5, T)
         qz = np.stack([np.cos(spin / 2), np.zeros(T), np.zeros(T), np.sin(spin / 2)], 1)
         qs = quat_mul(qz, up)
-        assert judge("screwdriver", pos, qs, theta, 2.0) == bool(env_success.screwdriver_success(qs))
+        assert judge("screwdriver", pos, qs, theta, 2.0) == bool(env_success.trajectory_success("screwdriver", pos, qs, theta, 2.0))
 
 
 def test_policy_or_scene_of_another_pair_is_refused(pair, tmp_path):

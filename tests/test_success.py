@@ -1,10 +1,14 @@
-"""Success criteria on constructed trajectories (scissors sweeps while upright; screwdriver spin)."""
+"""Success criteria on constructed trajectories (scissors sweeps while upright; screwdriver spin):
+each task module's JAX hooks as the env steps them (stages.env.success) and its numpy rule."""
 
 import numpy as np
 import pytest
 
+from stages.common import jmath
 from stages.common.geometry import axis_angle_to_quat, quat_mul
+from stages.common.task_success import judge, success_params
 from stages.env import success as suc
+from stages.tasks import scissors, screwdriver
 
 S = 2.0  # object scale (LEAP scissors)
 UP_Z = 0.05 * S + 0.02  # lifted high enough
@@ -39,15 +43,32 @@ def scissors_traj(sweeps_deg, lose_upright_between=False):
     return pos, np.array(q), np.array(th)
 
 
+def scissors_upright(pos, quat, theta, z0, scale):
+    return scissors.upright(suc.jnp, jmath.quat_to_mat, pos, quat, theta, z0, scale, success_params("scissors"))
+
+
+def scissors_success(pos, quat, theta, scale):
+    return suc.trajectory_success("scissors", pos, quat, theta, scale)
+
+
+def screwdriver_upright(quat):
+    return screwdriver.upright(jmath.quat_to_mat, quat, success_params("screwdriver"))
+
+
+def screwdriver_success(quat):
+    zeros = np.zeros(len(quat))
+    return suc.trajectory_success("screwdriver", np.zeros((len(quat), 3)), quat, zeros, 1.0)
+
+
 def test_scissors_upright_definition():
     # blade mean direction: bottom +x and top rotated by theta; dot with -y = cos(theta/2) when upright
     z0 = 0.0
-    assert bool(suc.scissors_upright(np.array([0, 0, UP_Z]), Q_UP, 0.3, z0, S))
-    assert not bool(suc.scissors_upright(np.array([0, 0, 0.05 * S - 0.001]), Q_UP, 0.3, z0, S))  # too low
-    assert not bool(suc.scissors_upright(np.array([0, 0, UP_Z]), Q_FLAT, 0.3, z0, S))
+    assert bool(scissors_upright(np.array([0, 0, UP_Z]), Q_UP, 0.3, z0, S))
+    assert not bool(scissors_upright(np.array([0, 0, 0.05 * S - 0.001]), Q_UP, 0.3, z0, S))  # too low
+    assert not bool(scissors_upright(np.array([0, 0, UP_Z]), Q_FLAT, 0.3, z0, S))
     # cos(theta/2) = 0.7 at theta = 2 acos(0.7) = 91.1 deg: just below stays upright, above does not
-    assert bool(suc.scissors_upright(np.array([0, 0, UP_Z]), Q_UP, np.deg2rad(90.0), z0, S))
-    assert not bool(suc.scissors_upright(np.array([0, 0, UP_Z]), Q_UP, np.deg2rad(92.5), z0, S))
+    assert bool(scissors_upright(np.array([0, 0, UP_Z]), Q_UP, np.deg2rad(90.0), z0, S))
+    assert not bool(scissors_upright(np.array([0, 0, UP_Z]), Q_UP, np.deg2rad(92.5), z0, S))
 
 
 @pytest.mark.parametrize("sweeps,expect", [
@@ -58,15 +79,15 @@ def test_scissors_upright_definition():
 ])
 def test_scissors_sweeps(sweeps, expect):
     pos, q, th = scissors_traj(sweeps)
-    assert bool(suc.scissors_success(pos, q, th, S)) is expect
+    assert bool(scissors_success(pos, q, th, S)) is expect
 
 
 def test_scissors_upright_lost_between_sweeps_fails():
     pos, q, th = scissors_traj((25.0, -25.0), lose_upright_between=True)
-    assert not bool(suc.scissors_success(pos, q, th, S))
+    assert not bool(scissors_success(pos, q, th, S))
     # the same sweeps in one segment succeed (the loss is what fails it)
     pos, q, th = scissors_traj((25.0, -25.0), lose_upright_between=False)
-    assert bool(suc.scissors_success(pos, q, th, S))
+    assert bool(scissors_success(pos, q, th, S))
 
 
 # screwdriver: body -y along world +z is Rx(-90 deg)
@@ -88,11 +109,11 @@ def screwdriver_traj(segments, tilt_deg=0.0):
 
 
 def test_screwdriver_upright_definition():
-    assert bool(suc.screwdriver_upright(Q_SD_UP))
+    assert bool(screwdriver_upright(Q_SD_UP))
     # tilt 20 deg: cos 20 = 0.94 > 0.9; tilt 30 deg: 0.87 < 0.9
     for deg, want in ((20.0, True), (30.0, False)):
         q = quat_mul(axis_angle_to_quat(np.array([np.deg2rad(deg), 0, 0])), Q_SD_UP)
-        assert bool(suc.screwdriver_upright(q)) is want
+        assert bool(screwdriver_upright(q)) is want
 
 
 @pytest.mark.parametrize("segments,tilt,expect", [
@@ -106,14 +127,14 @@ def test_screwdriver_upright_definition():
 ])
 def test_screwdriver_spin(segments, tilt, expect):
     q = screwdriver_traj(segments, tilt)
-    assert bool(suc.screwdriver_success(q)) is expect
+    assert bool(screwdriver_success(q)) is expect
 
 
 def test_screwdriver_spin_value():
     q = screwdriver_traj([(370.0, True)])
-    s = suc.screwdriver_init(q[0])
-    for qi in q[1:]:
-        s = suc.screwdriver_update(s, qi)
+    s, p = suc.init("screwdriver", 0.0), success_params("screwdriver")
+    for qi in q:
+        s, _ = suc.update("screwdriver", s, np.zeros(3), qi, 0.0, 1.0, p)
     assert float(s.spin) == pytest.approx(np.deg2rad(370.0), abs=1e-4)
 
 
@@ -133,8 +154,10 @@ def _hook_success(task, pos, quat, theta, scale):
 @pytest.mark.parametrize("sweeps,expect", [([30, -30], True), ([30], False), ([-30, 30], True)])
 def test_task_env_hooks_match_the_whole_trajectory_checks(sweeps, expect):
     pos, q, th = scissors_traj(sweeps)
-    assert _hook_success("scissors", pos, q, th, S) is expect is bool(suc.scissors_success(pos, q, th, S))
+    assert _hook_success("scissors", pos, q, th, S) is expect is bool(scissors_success(pos, q, th, S))
+    assert judge("scissors", pos, q, th, S) is expect  # the numpy rule (deploy's verdict)
     for segments, want in (([(400.0, True)], True), ([(300.0, True)], False), ([(200.0, True), (10, False), (200.0, True)], False)):
         qs = screwdriver_traj(segments)
         zeros = np.zeros((len(qs), 3))
-        assert _hook_success("screwdriver", zeros, qs, np.zeros(len(qs)), 1.0) is want is bool(suc.screwdriver_success(qs))
+        assert _hook_success("screwdriver", zeros, qs, np.zeros(len(qs)), 1.0) is want is bool(screwdriver_success(qs))
+        assert judge("screwdriver", zeros, qs, np.zeros(len(qs)), 1.0) is want

@@ -32,8 +32,9 @@ class Task:
     # default domain-randomisation ranges at object scale 1 (multiply lengths by the pair's scale):
     # object_com +- [m] per body axis; object_geom_scale None or {xy: [lo, hi], z: [lo, hi]}
     randomization: Mapping[str, Any] = field(default_factory=dict)
-    # the tracking env's streaming success check, given the env's JAX success toolkit ``kit``
-    # (stages.env.success) as synth_motion is given synth's: env_success_init(kit, z0) -> state at an
+    # the tracking env's streaming success check (the task's criterion lives here, in JAX), given
+    # the env's toolkit ``kit`` (stages.env.success: kit.jax, kit.jnp, kit.jmath) as synth_motion is
+    # given synth's, so the module imports no JAX: env_success_init(kit, z0) -> state at an
     # episode's start (z0: the reference's first object height); env_success_update(kit, state, pos,
     # quat wxyz, theta, object scale, params = cfg.success) -> (state, success so far)
     env_success_init: Callable[..., Any] | None = None

@@ -1,115 +1,56 @@
-"""Success criteria, as streaming updates (the env carries the state) and whole-trajectory checks.
+"""The env's success check: the JAX toolkit a task's hooks are given, and the generic dispatch.
 
-Scissors (object scale s): a step is *upright* if z_t - z_0 > height * s and the mean of the two
-blades' body +x axes (the top blade's rotated by the joint angle about body z), normalised, has a
-dot product > blade_dot with world -y. Success if some contiguous upright segment contains both an
-opening sweep (theta rises by >= sweep from an earlier value of the segment) and a closing sweep
-(theta falls by >= sweep), in either order.
+Each task module (`stages/tasks/<task>.py`) owns its criterion: ``env_success_init(kit, z0)`` gives
+the state at an episode's start and ``env_success_update(kit, state, pos, quat, theta, scale,
+params)`` the state after one step with the success so far (`stages.common.task_spec.Task`). The
+env passes this module as ``kit``, so a task module reaches JAX through ``kit.jax``, ``kit.jnp``
+and ``kit.jmath`` and imports none itself (the registry stays light); its numpy
+``trajectory_success`` (deploy's verdict) applies the same rule.
 
-Screwdriver: upright when (-y_body) . z_world > upright_dot; while upright, the rotation about world
-+z between successive orientations (twist of R_t R_{t-1}^T about z) is accumulated; the count
-resets to 0 whenever the tool is not upright. Success if the final step is upright and the
-accumulated spin is >= spin (absolute value: either turning direction counts).
+    from stages.env import success
+    s = success.init("screwdriver", z0)                       # an episode's start
+    s, ok = success.update("screwdriver", s, pos, quat, theta, scale, params)
+    ok = success.trajectory_success(task, pos, quat, theta, scale)   # a whole (T, ...) trajectory
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import sys
+from collections.abc import Mapping
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 
-from stages.common import jmath
+from stages.common import jmath, pairs
+from stages.common.task_success import success_params
 
-SCISSORS_HEIGHT = 0.05  # m at 1x scale
-SCISSORS_BLADE_DOT = 0.7
-SCISSORS_SWEEP = jnp.deg2rad(20.0)
-SCREWDRIVER_UPRIGHT_DOT = 0.9
-SCREWDRIVER_SPIN = 2.0 * jnp.pi
+__all__ = ("jax", "jnp", "jmath", "init", "update", "trajectory_success")
 
-
-class ScissorsState(NamedTuple):
-    z0: jax.Array
-    th_min: jax.Array
-    th_max: jax.Array
-    opened: jax.Array
-    closed: jax.Array
-    success: jax.Array
+KIT = sys.modules[__name__]  # what the hooks get as ``kit`` (the env's tracking passes the module itself)
 
 
-class ScrewdriverState(NamedTuple):
-    q_prev: jax.Array
-    up_prev: jax.Array
-    spin: jax.Array
-    upright: jax.Array
+def init(task: str, z0):
+    """The task's state at an episode's start (z0: the reference's first object height)."""
+    return pairs.task(task, "task").env_success_init(KIT, z0)
 
 
-def scissors_upright(pos, quat, theta, z0, scale, height=SCISSORS_HEIGHT, blade_dot=SCISSORS_BLADE_DOT):
-    R = jmath.quat_to_mat(quat)
-    bottom = R[..., :, 0]
-    top = jnp.einsum("...ij,...j->...i", R, jnp.stack([jnp.cos(theta), jnp.sin(theta), jnp.zeros_like(theta)], -1))
-    mean = bottom + top
-    mean = mean / jnp.maximum(jnp.linalg.norm(mean, axis=-1, keepdims=True), 1e-9)
-    return (pos[..., 2] - z0 > height * scale) & (-mean[..., 1] > blade_dot)
+def update(task: str, state, pos, quat, theta, scale: float, success_params: Mapping[str, Any]):
+    """(state, success so far) after one step with the object at pos, quat (wxyz), hinge theta."""
+    return pairs.task(task, "task").env_success_update(KIT, state, pos, quat, theta, scale, success_params)
 
 
-def scissors_init(z0) -> ScissorsState:
-    z0 = jnp.asarray(z0, jnp.float32)
-    f = jnp.zeros((), bool)
-    return ScissorsState(z0, jnp.full((), jnp.inf, jnp.float32), jnp.full((), -jnp.inf, jnp.float32), f, f, f)
-
-
-def scissors_update(s: ScissorsState, pos, quat, theta, scale, height=SCISSORS_HEIGHT,
-                    blade_dot=SCISSORS_BLADE_DOT, sweep=SCISSORS_SWEEP) -> ScissorsState:
-    up = scissors_upright(pos, quat, theta, s.z0, scale, height, blade_dot)
-    th_min = jnp.where(up, jnp.minimum(s.th_min, theta), jnp.inf)
-    th_max = jnp.where(up, jnp.maximum(s.th_max, theta), -jnp.inf)
-    opened = up & (s.opened | (theta - th_min >= sweep))
-    closed = up & (s.closed | (th_max - theta >= sweep))
-    return ScissorsState(s.z0, th_min, th_max, opened, closed, s.success | (opened & closed))
-
-
-def scissors_success(pos, quat, theta, scale, z0=None, **kw):
-    """Whole trajectory (T, ...) -> bool. z0 defaults to the first frame's height."""
+def trajectory_success(task: str, pos, quat, theta, scale: float, overrides: Mapping[str, Any] | None = None,
+                       z0=None):
+    """The streaming check stepped over a whole trajectory (pos (T, 3), quat wxyz (T, 4), theta
+    (T,)), as the env steps it: a JAX bool, the success after the last step. z0 defaults to the
+    first frame's height."""
     pos, quat, theta = jnp.asarray(pos), jnp.asarray(quat), jnp.asarray(theta)
-    s0 = scissors_init(pos[0, 2] if z0 is None else z0)
+    p = success_params(task, overrides)
+    s0 = init(task, pos[0, 2] if z0 is None else z0)
 
-    def f(s, x):
-        return scissors_update(s, *x, scale, **kw), None
+    def step(carry, x):
+        return update(task, carry[0], *x, scale, p), None
 
-    s, _ = jax.lax.scan(f, s0, (pos, quat, theta))
-    return s.success
-
-
-def screwdriver_upright(quat, upright_dot=SCREWDRIVER_UPRIGHT_DOT):
-    R = jmath.quat_to_mat(quat)
-    return -R[..., 2, 1] > upright_dot
-
-
-def screwdriver_init(quat, upright_dot=SCREWDRIVER_UPRIGHT_DOT) -> ScrewdriverState:
-    quat = jnp.asarray(quat, jnp.float32)
-    up = screwdriver_upright(quat, upright_dot)
-    return ScrewdriverState(quat, up, jnp.zeros(()), up)
-
-
-def screwdriver_update(s: ScrewdriverState, quat, upright_dot=SCREWDRIVER_UPRIGHT_DOT) -> ScrewdriverState:
-    up = screwdriver_upright(quat, upright_dot)
-    dpsi = jmath.twist_z(jmath.quat_mul(quat, jmath.quat_conj(s.q_prev)))
-    spin = jnp.where(up & s.up_prev, s.spin + dpsi, 0.0)
-    return ScrewdriverState(quat, up, spin, up)
-
-
-def screwdriver_succeeded(s: ScrewdriverState, spin=SCREWDRIVER_SPIN):
-    return s.upright & (jnp.abs(s.spin) >= spin)
-
-
-def screwdriver_success(quat, upright_dot=SCREWDRIVER_UPRIGHT_DOT, spin=SCREWDRIVER_SPIN):
-    """Whole trajectory of orientations (T, 4) -> bool."""
-    quat = jnp.asarray(quat)
-    s0 = screwdriver_init(quat[0], upright_dot)
-
-    def f(s, q):
-        return screwdriver_update(s, q, upright_dot), None
-
-    s, _ = jax.lax.scan(f, s0, quat[1:])
-    return screwdriver_succeeded(s, spin)
+    (_, ok), _ = jax.lax.scan(step, (s0, jnp.zeros((), bool)), (pos, quat, theta))
+    return ok

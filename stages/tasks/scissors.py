@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import numpy as np
 
 from stages.common.geometry import mat_to_quat, quat_to_mat
@@ -202,38 +204,64 @@ def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verb
                       ("open_close", script.t_theta), rate_hz)
 
 
+class SuccessState(NamedTuple):
+    """The streaming check's state: the episode's first object height, the hinge's lowest and highest
+    value in the current upright stretch (+-inf outside one), whether that stretch holds an opening
+    and a closing sweep, and whether any stretch held both."""
+    z0: Any
+    th_min: Any
+    th_max: Any
+    opened: Any
+    closed: Any
+    success: Any
+
+
+def upright(xp, quat_to_mat, pos, quat, theta, z0, scale: float, p):
+    """Lifted by more than height x scale above z0, and the mean of the two blades' body +x axes
+    (the top blade's turned by the hinge angle about body z), normalised, has a dot product >
+    blade_dot with world -y. ``xp``: numpy or jax.numpy, with its ``quat_to_mat``; over leading axes."""
+    R = quat_to_mat(quat)
+    top = xp.einsum("...ij,...j->...i", R, xp.stack([xp.cos(theta), xp.sin(theta), xp.zeros_like(theta)], -1))
+    mean = R[..., :, 0] + top
+    mean = mean / xp.maximum(xp.linalg.norm(mean, axis=-1, keepdims=True), 1e-9)
+    return (pos[..., 2] - z0 > p["scissors_height"] * scale) & (-mean[..., 1] > p["scissors_blade_dot"])
+
+
+def _sweep_step(xp, s: SuccessState, up, theta, sweep: float) -> SuccessState:
+    """One frame: the stretch's hinge range restarts when not upright; an opening (closing) sweep is
+    the hinge >= sweep above its stretch minimum (below its maximum)."""
+    th_min = xp.where(up, xp.minimum(s.th_min, theta), xp.inf)
+    th_max = xp.where(up, xp.maximum(s.th_max, theta), -xp.inf)
+    opened = up & (s.opened | (theta - th_min >= sweep))
+    closed = up & (s.closed | (th_max - theta >= sweep))
+    return SuccessState(s.z0, th_min, th_max, opened, closed, s.success | (opened & closed))
+
+
 def trajectory_success(pos, quat, theta, scale: float, p, z0: float | None = None) -> bool:
-    """The env's rule over a whole trajectory, in numpy (deploy's verdict): a frame is upright when
-    z - z0 > height x scale and the mean of the two blades' body +x axes (the top blade's turned by
-    the hinge angle about body z), normalised, has a dot product > blade_dot with world -y; success
-    when one contiguous upright stretch holds both an opening and a closing sweep of >= sweep rad."""
+    """The env's rule over a whole trajectory, in numpy float64 (deploy's verdict): success when one
+    contiguous stretch of `upright` frames holds both an opening and a closing sweep of >= sweep rad."""
     pos, theta = np.asarray(pos, np.float64), np.asarray(theta, np.float64)
     z0 = float(pos[0, 2]) if z0 is None else float(z0)
-    height, blade_dot, sweep = p["scissors_height"], p["scissors_blade_dot"], p["scissors_sweep"]
-    R = quat_to_mat(np.asarray(quat, np.float64))
-    top = np.einsum("tij,tj->ti", R, np.stack([np.cos(theta), np.sin(theta), np.zeros_like(theta)], -1))
-    mean = R[:, :, 0] + top
-    mean = mean / np.maximum(np.linalg.norm(mean, axis=-1, keepdims=True), 1e-9)
-    upright = (pos[:, 2] - z0 > height * scale) & (-mean[:, 1] > blade_dot)
-    th_min, th_max, opened, closed = np.inf, -np.inf, False, False
-    for up, th in zip(upright, theta, strict=True):
-        th_min = min(th_min, th) if up else np.inf
-        th_max = max(th_max, th) if up else -np.inf
-        opened = bool(up and (opened or th - th_min >= sweep))
-        closed = bool(up and (closed or th_max - th >= sweep))
-        if opened and closed:
+    up = upright(np, quat_to_mat, pos, np.asarray(quat, np.float64), theta, z0, scale, p)
+    s = SuccessState(z0, np.inf, -np.inf, False, False, False)
+    for u, th in zip(up, theta, strict=True):
+        s = _sweep_step(np, s, u, th, p["scissors_sweep"])
+        if s.success:
             return True
     return False
 
 
-def env_success_init(kit, z0):
-    return kit.scissors_init(z0)
+def env_success_init(kit, z0) -> SuccessState:
+    jnp = kit.jnp
+    f = jnp.zeros((), bool)
+    return SuccessState(jnp.asarray(z0, jnp.float32), jnp.full((), jnp.inf, jnp.float32),
+                        jnp.full((), -jnp.inf, jnp.float32), f, f, f)
 
 
-def env_success_update(kit, s, pos, quat, theta, scale, p):
+def env_success_update(kit, s: SuccessState, pos, quat, theta, scale, p):
     """Lifted, blades towards world -y, and an opening and a closing sweep in one such stretch."""
-    s = kit.scissors_update(s, pos, quat, theta, scale, p["scissors_height"], p["scissors_blade_dot"],
-                            p["scissors_sweep"])
+    up = upright(kit.jnp, kit.jmath.quat_to_mat, pos, quat, theta, s.z0, scale, p)
+    s = _sweep_step(kit.jnp, s, up, theta, p["scissors_sweep"])
     return s, s.success
 
 

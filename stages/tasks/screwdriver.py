@@ -3,6 +3,8 @@ captures", "Task phases", "Evaluation")."""
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import numpy as np
 
 from stages.common.geometry import mat_to_quat, quat_conj, quat_mul, quat_to_axis_angle, quat_to_mat
@@ -134,33 +136,54 @@ def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verb
                       ("spin", script.t_spin), rate_hz)
 
 
+class SuccessState(NamedTuple):
+    """The streaming check's state: the previous orientation and whether it was upright, the twist
+    about world +z summed over the current upright stretch, and whether the latest frame is upright."""
+    q_prev: Any
+    up_prev: Any
+    spin: Any
+    upright: Any
+
+
+def upright(quat_to_mat, quat, p):
+    """Tip down: (-y_body) . z_world > upright_dot (numpy or JAX, with its ``quat_to_mat``)."""
+    return -quat_to_mat(quat)[..., 2, 1] > p["screwdriver_upright_dot"]
+
+
 def _twist_z(dq: np.ndarray) -> float:
     a = 2.0 * np.arctan2(dq[3], dq[0])
     return float((a + np.pi) % (2 * np.pi) - np.pi)
 
 
 def trajectory_success(pos, quat, theta, scale: float, p, z0: float | None = None) -> bool:
-    """The env's rule over a whole trajectory, in numpy (deploy's verdict): upright when
-    (-y_body) . z_world > upright_dot; the twist about world +z between successive upright frames is
-    summed (reset when not upright); success when the last frame is upright and |spin| >= spin."""
+    """The env's rule over a whole trajectory, in numpy (deploy's verdict): the twist about world +z
+    between successive `upright` frames is summed (reset when not upright); success when the last
+    frame is upright and |spin| >= spin."""
     quat = np.asarray(quat, np.float64)
-    upright = -quat_to_mat(quat)[:, 2, 1] > p["screwdriver_upright_dot"]
+    up = upright(quat_to_mat, quat, p)
     total = 0.0
     for i in range(1, len(quat)):
         dpsi = _twist_z(quat_mul(quat[i], quat_conj(quat[i - 1])))
-        total = total + dpsi if (upright[i] and upright[i - 1]) else 0.0
-    return bool(upright[-1] and abs(total) >= p["screwdriver_spin"])
+        total = total + dpsi if (up[i] and up[i - 1]) else 0.0
+    return bool(up[-1] and abs(total) >= p["screwdriver_spin"])
 
 
-def env_success_init(kit, z0):
-    # the spin counts from the episode's first step (the previous orientation starts as identity)
-    return kit.screwdriver_init(np.array([1.0, 0.0, 0.0, 0.0]))
+def env_success_init(kit, z0) -> SuccessState:
+    """The spin counts from the episode's first step: the previous orientation starts as the
+    identity, which is not upright, so the first step adds no twist."""
+    jnp = kit.jnp
+    q = jnp.asarray([1.0, 0.0, 0.0, 0.0], jnp.float32)
+    up = jnp.zeros((), bool)
+    return SuccessState(q, up, jnp.zeros(()), up)
 
 
-def env_success_update(kit, s, pos, quat, theta, scale, p):
+def env_success_update(kit, s: SuccessState, pos, quat, theta, scale, p):
     """Upright (tip down) and spun by at least a turn about the vertical while upright."""
-    s = kit.screwdriver_update(s, quat, p["screwdriver_upright_dot"])
-    return s, kit.screwdriver_succeeded(s, p["screwdriver_spin"])
+    jm = kit.jmath
+    up = upright(jm.quat_to_mat, quat, p)
+    dpsi = jm.twist_z(jm.quat_mul(quat, jm.quat_conj(s.q_prev)))
+    s = SuccessState(quat, up, kit.jnp.where(up & s.up_prev, s.spin + dpsi, 0.0), up)
+    return s, s.upright & (kit.jnp.abs(s.spin) >= p["screwdriver_spin"])
 
 
 TASK = Task(
