@@ -27,6 +27,7 @@ import numpy as np
 
 from stages.common.geometry import quat_mul
 from stages.common.hand_sim import ControlSim, HandDynamics, load_model, nominal_dynamics, scaled
+from stages.common.rates import MOCAP_RATE_HZ
 
 from .backend import Joints, ObjectPose
 
@@ -41,7 +42,7 @@ class SimGaps:
     frictionloss: float = 1.0
     friction: float = 1.0
     object_mass: float = 1.0
-    mocap_rate: float = 120.0
+    mocap_rate: float = MOCAP_RATE_HZ
     mocap_pos_noise: float = 0.0
     mocap_rot_noise: float = 0.0
     mocap_latency: float = 0.0

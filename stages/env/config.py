@@ -22,6 +22,7 @@ from stages.common.config_overrides import (  # noqa: F401 - re-exported
 )
 from stages.common.errors import InputError
 from stages.common.models.hand_config import hand_env
+from stages.common.rates import PHYSICS_DT
 
 from . import curriculum, reward
 
@@ -46,7 +47,7 @@ def default_config(task: str, hand: str | Path) -> ConfigDict:
     c.object_scale = he.object_scale
 
     c.sim = ConfigDict(dict(
-        dt=1.0 / 120.0, decimation=4, episode_steps=270,
+        dt=PHYSICS_DT, decimation=4, episode_steps=270,
         # MJX solver budget per substep (a hand's objects may converge in less: hand.yaml env.sim)
         solver_iterations=6, ls_iterations=12,
         # custom numerics bounding MJX collision work per geom-type group; None keeps the scene's

@@ -6,6 +6,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from stages.common.rates import PHYSICS_DT
+
 GRAVITY_STEPS = (0, 20_000, 30_000, 40_000, 50_000, 60_000, 70_000, 80_000, 90_000, 100_000, 110_000, 120_000,
                  130_000)
 GRAVITY_MIN = (0.0, 0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 9.81)
@@ -41,7 +43,7 @@ def sample_push(rng, scale, v_max=0.5, w_max=1.0):
     return v * scale, w * scale
 
 
-def sample_push_interval(rng, interval=(1.0, 5.0), ctrl_dt=4 / 120):
+def sample_push_interval(rng, interval=(1.0, 5.0), ctrl_dt=4 * PHYSICS_DT):
     """Control steps until the next push, uniform in ``interval`` seconds."""
     secs = jax.random.uniform(rng, (), minval=interval[0], maxval=interval[1])
     return jnp.maximum(jnp.round(secs / ctrl_dt), 1).astype(jnp.int32)

@@ -16,6 +16,7 @@ import numpy as np
 
 # what regrind-augment shares with the env lives in stages/common
 from stages.common.geometry import object_velocities
+from stages.common.rates import REFERENCE_RATE_HZ
 from stages.common.scene_layout import SceneLayout, scene_layout  # noqa: F401 - scene_layout re-exported
 
 FRAME_FIELDS = ("qpos", "wrist_pos", "wrist_quat", "joint_pos", "object_pos", "object_quat", "object_joint",
@@ -196,7 +197,7 @@ def default_pose(m: mujoco.MjModel, layout: SceneLayout, clearance: float = 0.08
     return q
 
 
-def synthetic_reference(m: mujoco.MjModel, layout: SceneLayout, num_frames: int = 120, rate_hz: float = 120.0,
+def synthetic_reference(m: mujoco.MjModel, layout: SceneLayout, num_frames: int = 120, rate_hz: float = REFERENCE_RATE_HZ,
                         keypoints: tuple[np.ndarray, np.ndarray] | None = None, qpos: np.ndarray | None = None,
                         settle_steps: int = 0) -> tuple[dict, dict]:
     """A reference (arrays, meta) satisfying the reference schema's fields the env reads, holding the
@@ -229,7 +230,8 @@ def synthetic_reference(m: mujoco.MjModel, layout: SceneLayout, num_frames: int 
         "object_quat": rep(quat),
         "object_joint": np.full(T, theta),
         "object_keypoints": rep(kp),
+        "contact_mask": np.zeros((T, 0), bool),  # no keypoints, no contacts (the contact reward is constant)
     }
     # nothing is picked up: w(t) = 1 throughout, so an augmentation is a rigid planar offset
-    meta = {"rate_hz": rate_hz, "pickup_index": T - 1, "use_index": T - 1}
+    meta = {"rate_hz": rate_hz, "pickup_index": T - 1, "use_index": T - 1, "keypoint_sites": []}
     return arrays, meta

@@ -13,6 +13,7 @@ from stages.common import pairs
 from stages.common.artifacts import provenance, read_npz, write_npz
 from stages.common.cli import Group, force_option, progress, run_cli
 from stages.common.errors import InputError
+from stages.common.rates import REFERENCE_RATE_HZ
 
 from .pipeline import METHODS
 
@@ -103,7 +104,7 @@ def main():
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="reference.npz to write.")
 @click.option("--method", type=click.Choice(METHODS), default="interaction-mesh", show_default=True,
               help="interaction-mesh (Laplacian SQP with non-penetration), or the ik / ik-project baselines.")
-@click.option("--frames", type=int, default=None, help="Only the first N frames at 120 Hz (quick runs).")
+@click.option("--frames", type=int, default=None, help=f"Only the first N frames at {REFERENCE_RATE_HZ:g} Hz (quick runs).")
 @click.option("--scene", "scene_path", type=click.Path(), default=None,
               help="Scene MJCF (default: built from the task and hand).")
 @click.option("--strict", is_flag=True, help="Exit 1 when any frame is flagged.")
@@ -113,7 +114,7 @@ def main():
 @run_cli
 def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_solver, force):
     """Retarget DEMO (a demo MCAP with /hand/keypoints, e.g. from regrind-triangulate) into a
-    reference NPZ (schema `reference`): the demo resampled to 120 Hz and scaled by the hand's
+    reference NPZ (schema `reference`): the demo resampled to the reference rate (120 Hz) and scaled by the hand's
     object_scale, scene qpos per frame (wrist xyz [m] and rotations [rad], hand joints [rad],
     object pose), robot/human/object keypoints [m], penetration [m], pickup/use phases. A progress
     bar shows on a terminal; exits 2 on bad input. Reruns give the same arrays except solve_time [s]."""

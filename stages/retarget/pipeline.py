@@ -12,6 +12,7 @@ from stages.common.demo import Demo, resample
 from stages.common.errors import InputError
 from stages.common.geometry import quat_conj, quat_mul, quat_to_axis_angle
 from stages.common.keypoints import OPENPOSE_NAMES
+from stages.common.rates import REFERENCE_RATE_HZ
 
 from .mesh import InteractionMesh, smoothed_adjacency
 from .model import SceneModel, keypoint_map
@@ -41,7 +42,7 @@ def scale_about(points: np.ndarray, pivot: np.ndarray, s: float) -> np.ndarray:
     return pivot + s * (np.asarray(points, float) - pivot)
 
 
-def prepare_inputs(demo: Demo, obj, hand, scale: float, rate_hz: float = 120.0, frames: int | None = None,
+def prepare_inputs(demo: Demo, obj, hand, scale: float, rate_hz: float = REFERENCE_RATE_HZ, frames: int | None = None,
                    source: str | None = None) -> RetargetInputs:
     """Resample ``demo`` to ``rate_hz``, check the used hand keypoints for NaN, and scale the human
     keypoints and object position by ``scale / demo.object_scale`` about the pivot

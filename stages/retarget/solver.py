@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stages.common.rates import REFERENCE_RATE_HZ
+
 from .mesh import InteractionMesh
 from .model import SceneModel
 from .problem import (
@@ -31,7 +33,7 @@ SOLVED, ITERATION_LIMIT, QP_FAILED, BASELINE = 0, 1, 2, 3
 
 @dataclass
 class RetargetConfig:
-    rate_hz: float = 120.0
+    rate_hz: float = REFERENCE_RATE_HZ
     first_iterations: int = 50
     iterations: int = 10
     smooth_weight: float = 1e-3          # lambda of lambda ||q_t - q_{t-1}||^2 [cost/(unit of q)^2]

@@ -38,6 +38,7 @@ from ..common.cameras import Camera, cameras_from_calibration, make_rig
 from ..common.demo import Demo, write_demo
 from ..common.keypoints import BONES
 from ..common.models.objects import object_yaml_path
+from ..common.rates import MOCAP_RATE_HZ
 from .tasks import Motion
 
 
@@ -47,7 +48,7 @@ class NoiseModel:
     outlier_rate: float = 0.10           # fraction of reported keypoints replaced by outliers
     drop_rate: float = 0.05              # fraction of camera frames with no detection (null)
     low_conf_rate: float = 0.10          # fraction of inliers with a low confidence
-    mocap_rate_hz: float = 120.0
+    mocap_rate_hz: float = MOCAP_RATE_HZ
     mocap_pos_sigma_m: float = 0.0005    # [m] per axis
     mocap_rot_sigma_deg: float = 0.3     # rms rotation error angle
     mocap_joint_sigma_deg: float = 0.3

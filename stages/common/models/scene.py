@@ -20,7 +20,7 @@ MJX settings: primitives only (capsules, spheres, boxes, one plane), the hand co
 body pairs plus collision bits so the hand never collides with itself except fingertip-fingertip,
 the two scissors halves never collide with each other, contacts bounded by the custom numerics
 ``max_contact_points`` / ``max_geom_pairs``; Newton solver with few iterations, implicitfast,
-timestep 1/120 s.
+timestep 1/120 s (`stages.common.rates.PHYSICS_DT`).
 """
 
 from __future__ import annotations
@@ -44,9 +44,10 @@ from stages.common.models.objects import (
     keypoint_site,
     load_object,
 )
+from stages.common.rates import PHYSICS_DT
 
 WRIST_JOINTS = ("wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz")
-TIMESTEP = 1.0 / 120.0
+TIMESTEP = PHYSICS_DT  # one reference frame per physics step
 TABLE_GEOM = "table"
 TABLE_HALF_EXTENTS = (0.6, 0.6, 0.02)  # [m] of the visual table box (its top face at z = 0)
 # position servos of the floating wrist: kp [N/m | N m/rad], kv [N s/m | N m s/rad], force limit,
