@@ -18,7 +18,7 @@ from stages.common.geometry import quat_to_mat
 from stages.common.keypoints import wrist_frame
 from stages.common.models.hand_config import HANDS_DIR, load_hand_config
 from stages.common.models.hands import PRIMITIVES, hand_model, hand_pinocchio, hand_spec, hand_xml
-from stages.common.models.leap_reference_check import check_leap_against_urdf
+from stages.common.models.urdf_check import check_against_urdf
 
 HANDS = pairs.hands()
 LEAP_URDF = Path(os.environ.get(
@@ -65,7 +65,7 @@ def test_pinocchio_and_mujoco_agree_on_every_site(hand):
 
 @pytest.mark.skipif(not LEAP_URDF.is_file(), reason=f"official LEAP URDF not found at {LEAP_URDF} (set REGRIND_LEAP_URDF)")
 def test_leap_fingertips_match_official_urdf():
-    report = check_leap_against_urdf(LEAP_URDF, n=200, seed=0)
+    report = check_against_urdf("leap", LEAP_URDF, n=200, seed=0)
     assert report["n"] == 200
     assert report["max_error_m"] < 2e-3, report
     assert report["joint_range_max_diff_rad"] < 1e-9
@@ -270,3 +270,15 @@ def test_a_hand_config_beside_a_urdf(tmp_path):
         for s in tips:
             worst = max(worst, float(np.linalg.norm(du.site_xpos[mu.site(s).id] - do.site_xpos[ours.site(s).id])))
     assert worst < 1e-6
+
+
+def test_urdf_check_reads_its_map_from_the_hand_yaml():
+    """A hand brings its own URDF comparison (hand.yaml urdf_check); one without it is told so."""
+    from stages.common.models.urdf_check import urdf_map
+
+    joints, tips = urdf_map(load_hand_config("leap"))
+    assert list(joints)[:2] == ["if_rot", "if_mcp"] and joints["th_ipl"] == "15"
+    assert tips["th_tip"] == ("thumb_fingertip", (0.0, -0.06, -0.015))
+    skeleton = Path(__file__).parent / "assets" / "skeleton_hand" / "hand.yaml"
+    with pytest.raises(InputError, match="urdf_check"):
+        check_against_urdf(skeleton, "robot.urdf")

@@ -95,3 +95,17 @@ env:
     # CoM uncertainty of the printed tools (+- m per body axis) and no geometry scaling
     scissors: {randomize: {object_com: [0.025, 0.01, 0.005], object_geom_scale: null}}
     screwdriver: {randomize: {object_com: [0.005, 0.03, 0.005], object_geom_scale: null}}
+
+# How `python -m stages.common.models.urdf_check LEAP_Hand_Sim_robot.urdf --hand leap` compares this
+# model with the official URDF (leap-hand/LEAP_Hand_Sim): its joints are the motor ids "0".."15";
+# its fingertip points are the official tip heads in the fingertip links.
+urdf_check:
+  joints: {if_rot: "0", if_mcp: "1", if_pip: "2", if_dip: "3",
+           mf_rot: "4", mf_mcp: "5", mf_pip: "6", mf_dip: "7",
+           rf_rot: "8", rf_mcp: "9", rf_pip: "10", rf_dip: "11",
+           th_cmc: "12", th_axl: "13", th_mcp: "14", th_ipl: "15"}
+  tips:
+    if_tip: {link: fingertip, pos: [0.0, -0.048, 0.015]}
+    mf_tip: {link: fingertip_2, pos: [0.0, -0.048, 0.015]}
+    rf_tip: {link: fingertip_3, pos: [0.0, -0.048, 0.015]}
+    th_tip: {link: thumb_fingertip, pos: [0.0, -0.06, -0.015]}

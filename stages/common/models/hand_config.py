@@ -27,6 +27,8 @@ for a name that is not in the model, the valid choices. Fields (see README "Robo
                      `stages.env.config.default_config` (checked there, by key, type and range),
                      plus `tasks: {<task>: {...}}` for the values of one task-hand pair
                      (`hand_env` reads it without the model, as the env does)
+    urdf_check       {joints: {<joint>: <URDF joint>}, tips: {<site>: {link, pos}}}: how
+                     `stages.common.models.urdf_check` compares the model with the vendor's URDF
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ from stages.common.yaml_file import read_yaml_mapping
 HANDS_DIR = pairs.HANDS_DIR
 REQUIRED = ("name", "mjcf", "palm_body", "joints", "actuators", "default_pose", "keypoints",
             "fingertip_sites", "collision_exclude", "wrist_to_palm", "object_scale")
-OPTIONAL = ("sites", "collision", "object_density", "env")
+OPTIONAL = ("sites", "collision", "object_density", "env", "urdf_check")
 FINGERTIPS_REQUIRED = ("thumb", "index", "middle", "ring")
 FINGERTIPS_ALLOWED = FINGERTIPS_REQUIRED + ("little",)
 TASKS = pairs.tasks()  # every hand gives each task an object scale
