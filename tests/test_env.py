@@ -315,8 +315,12 @@ def test_reward_shaping_and_table():
     assert t["object_keypoints"]["scale"] == 0.02 and t["object_keypoints"]["weight"] == 1.5
     assert t["action_l2"]["weight"] == 0.5 and default_config("scissors", "leap").reward.terms["action_l2"]["weight"] == 0.0
     errs = {"object_keypoints": 0.02, "object_lin_vel": 1.0, "object_ang_vel": 3.14 ** 2, "wrist_pos": 0.0,
-            "wrist_rot": 0.2, "action_l2": 0.0, "action_rate": 0.25, "action_oob": 0.0}
+            "wrist_rot": 0.2, "action_l2": 0.0, "action_rate": 0.25, "action_oob": 0.0, "contacts": 0.5}
     terms = reward.terms(errs, t)
+    assert float(terms["contacts"]) == 0.0  # weighed by the recipes only
+    t["contacts"]["weight"] = 2.0
+    assert float(reward.terms(errs, t)["contacts"]) == pytest.approx(2.0 * np.exp(-1))
+    t["contacts"]["weight"] = 0.0
     assert float(terms["object_keypoints"]) == pytest.approx(1.5 * np.exp(-1))
     assert float(terms["object_lin_vel"]) == pytest.approx(np.exp(-1))
     assert float(terms["object_ang_vel"]) == pytest.approx(np.exp(-1))

@@ -65,7 +65,8 @@ def default_config(task: str, hand: str | Path) -> ConfigDict:
     c.action = ConfigDict(dict(alpha_wrist_pos=0.04, alpha_wrist_rot=0.25, alpha_finger=0.25,
                                alpha=None, clip=2.0), type_safe=False)
     table = {k: {"shaping": v[0], "scale": v[1], "weight": v[2]} for k, v in reward.REWARD_TABLE.items()}
-    c.reward = ConfigDict(dict(terms=table, early_termination=reward.EARLY_TERMINATION))
+    c.reward = ConfigDict(dict(terms=table, early_termination=reward.EARLY_TERMINATION,
+                               contact_force=reward.CONTACT_FORCE))
     c.termination = ConfigDict(dict(
         workspace_min=[-0.6, -0.6, -0.1], workspace_max=[0.6, 0.6, 1.0],  # object position box [m]
         hand_object_distance=0.5, keypoint_error=0.15,

@@ -15,7 +15,10 @@ REWARD_TABLE = {
     "action_l2": ("sq", 1.0, 0.0),  # a hand may weigh it (hand.yaml env.reward: WUJI 0.5)
     "action_rate": ("sq", 0.5, 1.0),
     "action_oob": ("lin", 1.0, 1.0),
+    # normal force on the reference's contacting keypoints (stages/env/contacts.py); a recipe weighs it
+    "contacts": ("lin", 0.5, 0.0),
 }
+CONTACT_FORCE = 0.5  # N: F0 of a keypoint's 1 - exp(-F / F0) (~1/3 of the 0.127 kg scissors print's weight)
 EARLY_TERMINATION = -10.0
 
 
@@ -28,7 +31,8 @@ def phi_sq(c, s):
 
 
 def errors(obj_kp, obj_kp_ref, v, v_ref, w, w_ref, wrist_pos, wrist_pos_ref, wrist_rot_err, action, last_action):
-    """The error / cost of each reward term (see REWARD_TABLE)."""
+    """The error / cost of each reward term (see REWARD_TABLE) but ``contacts``, which the env adds
+    (it needs the step's contact forces)."""
     return {
         "object_keypoints": jnp.mean(jnp.linalg.norm(obj_kp - obj_kp_ref, axis=-1), axis=-1),
         "object_lin_vel": jnp.sum((v - v_ref) ** 2, axis=-1),

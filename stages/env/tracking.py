@@ -35,7 +35,7 @@ from mujoco import mjx
 from stages.common import augmentation as aug
 from stages.common import jmath, pairs
 
-from . import curriculum, observation, randomize, support
+from . import contacts, curriculum, observation, randomize, support
 from . import reward as rew
 from . import success as suc
 from .reference import SceneLayout, check_reference_meta, from_arrays, object_keypoints_local, scene_layout
@@ -111,8 +111,14 @@ class TrackingEnv(Env):
         self._z0 = float(np.asarray(ref_arrays["object_pos"])[0, 2])
         self._num_hand = nh
         self._max_condim = int(m.geom_condim.max()) if m.ngeom else 3
+        self._elliptic = m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
         self._tips_geoms = np.asarray(L.fingertip_geoms)
         self._table_geoms = np.asarray(L.table_geoms)
+        # the contact reward's tables, built only where the term is weighed (it needs the
+        # reference's contact_mask and meta.keypoint_sites)
+        w_contact = float(dict(cfg.reward.terms).get("contacts", {}).get("weight", 0.0))
+        self._contacts = (contacts.keypoint_contacts(m, ref_arrays, ref_meta, L.object_geoms, L.palm_body, source)
+                          if w_contact > 0 else None)
 
     # ------------------------------------------------------------------ brax contract
     @property
@@ -165,22 +171,23 @@ class TrackingEnv(Env):
         return pos, quat, th, lin, ang, kp
 
     def fingertip_table_force(self, data):
-        """Sum of normal forces of fingertip-table contacts (pyramidal cone) [N]; the step
-        reports the largest over its physics substeps (a bounce can end a step contact-free)."""
-        if len(self._tips_geoms) == 0 or len(self._table_geoms) == 0:
+        """Sum of normal forces of fingertip-table contacts [N]; the step reports the largest over
+        its physics substeps (a bounce can end a step contact-free)."""
+        if len(self._tips_geoms) == 0 or len(self._table_geoms) == 0 or data._impl.contact.geom.shape[0] == 0:
             return jnp.zeros(())
-        c = data._impl.contact
-        if c.geom.shape[0] == 0:
-            return jnp.zeros(())
-        g1, g2 = c.geom[:, 0], c.geom[:, 1]
+        g1, g2, fn, active = contacts.contact_normal_forces(data, self._max_condim, self._elliptic)
         tips, table = jnp.asarray(self._tips_geoms), jnp.asarray(self._table_geoms)
         mask = (jnp.isin(g1, table) & jnp.isin(g2, tips)) | (jnp.isin(g2, table) & jnp.isin(g1, tips))
-        nrows = jnp.where(c.dim == 1, 1, 2 * (c.dim - 1))
-        j = jnp.arange(max(1, 2 * (self._max_condim - 1)))
-        efc = data._impl.efc_force
-        idx = jnp.clip(c.efc_address[:, None] + j[None], 0, max(efc.shape[0] - 1, 0))
-        fn = jnp.sum(jnp.where(j[None] < nrows[:, None], efc[idx], 0.0), axis=1)
-        return jnp.sum(jnp.where(mask & (c.efc_address >= 0), fn, 0.0))
+        return jnp.sum(jnp.where(mask & active, fn, 0.0))
+
+    def contact_miss(self, data, i):
+        """The contact reward's error at reference frame ``i`` (stages/env/contacts.py); 0 where the
+        term is off or the reference has no contacting keypoint."""
+        kc = self._contacts
+        if kc is None or data._impl.contact.geom.shape[0] == 0:
+            return jnp.zeros(())
+        forces = contacts.keypoint_forces(data, kc, self._max_condim, self._elliptic)
+        return contacts.contact_miss(forces, kc.mask[i], self.cfg.reward.contact_force)
 
     def _success_init(self):
         return self._task.env_success_init(suc, self._z0)
@@ -366,6 +373,7 @@ class TrackingEnv(Env):
         wpos, wquat = data.xpos[L.palm_body], data.xquat[L.palm_body]
         errs = rew.errors(kp, f["object_keypoints"], lin, f["object_lin_vel"], ang, f["object_ang_vel"], wpos,
                           f["wrist_pos"], jmath.quat_angle(wquat, f["wrist_quat"]), action, info["last_action"])
+        errs["contacts"] = self.contact_miss(data, i_next)
         term = {
             "workspace": jnp.any(pos < jnp.asarray(tc.workspace_min)) | jnp.any(pos > jnp.asarray(tc.workspace_max)),
             "hand_far": jnp.linalg.norm(wpos - pos) > tc.hand_object_distance,

@@ -163,6 +163,7 @@ class SceneModel:
             raise InputError(None, "palm_body", f"body {hand.palm_body!r} not in the scene model")
         kmap = keypoint_map(hand)
         self.keypoint_names = [h for h, _, _ in kmap]
+        self.keypoint_sites = [site for _, site, _ in kmap]
         self.keypoint_weights = np.array([w for _, _, w in kmap])
         self.sites = []
         for _, site, _ in kmap:

@@ -180,6 +180,7 @@ def reference_meta(task: str, hand, method: str, inp: RetargetInputs, model: Sce
     meta = {
         "rate_hz": float(cfg.rate_hz), "task": task, "hand": str(hand.name), "method": method,
         "object_scale": float(inp.scale), "joint_names": list(hand.joints), "keypoint_names": inp.keypoint_names,
+        "keypoint_sites": list(model.keypoint_sites),
         "fingertip_sites": _fingertips(hand), "pickup_index": int(pickup), "use_index": int(use),
         "flagged_frames": [int(i) for i in np.nonzero(res.flagged)[0]],
         "scale_pivot": [float(x) for x in inp.pivot],

@@ -12,3 +12,8 @@ curriculum:
 # end hopeless episodes early: past 6 cm mean keypoint error no episode recovered
 termination:
   keypoint_error: 0.06
+# reward a normal force on the robot bodies the reference has in contact (stages/env/contacts.py):
+# while the support carries the object, the keypoint reward alone never asks for a grip
+reward:
+  terms:
+    contacts: {weight: 1.0}
