@@ -3,7 +3,7 @@ step, shared by the deploy ``sim`` backend (the stand-in for hardware) and ``reg
 replays logged targets through the very same step to fit those dynamics).
 
 Actuators are MuJoCo ``position`` servos: force = kp (u - q) - kv qdot, clamped to the actuator's
-force range (the LEAP's current limit); the joint adds damping, armature (rotor inertia through
+force range (a current-limited servo's torque limit); the joint adds damping, armature (rotor inertia through
 the gearbox) and Coulomb friction (``frictionloss``). ``HandDynamics`` holds, per hand actuator
 (the actuators after the 6 floating-wrist ones), the scales of kp and kv and the absolute damping
 [N m s/rad], armature [kg m^2] and friction loss [N m], plus the delay in control steps between

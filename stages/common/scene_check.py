@@ -1,6 +1,6 @@
 """Checks that a scene, a reference, a demo and a task-hand pair belong together, made before
-any work starts (a LEAP reference run in the WUJI scene, a scissors demo retargeted in the
-screwdriver scene): one line naming the file, the field and what was expected."""
+any work starts (one hand's reference run in another hand's scene, one task's demo retargeted in
+another task's scene): one line naming the file, the field and what was expected."""
 
 from __future__ import annotations
 

@@ -8,8 +8,8 @@ and ``kit.jmath`` and imports none itself (the registry stays light); its numpy
 ``trajectory_success`` (deploy's verdict) applies the same rule.
 
     from stages.env import success
-    s = success.init("screwdriver", z0)                       # an episode's start
-    s, ok = success.update("screwdriver", s, pos, quat, theta, scale, params)
+    s = success.init(task, z0)                                # an episode's start
+    s, ok = success.update(task, s, pos, quat, theta, scale, params)
     ok = success.trajectory_success(task, pos, quat, theta, scale)   # a whole (T, ...) trajectory
 """
 

@@ -114,7 +114,7 @@ def demo(file: Path, drop_detections: bool, out: Path, force: bool, rate: float 
     """An existing demo artifact: resample it and/or set its task.
 
     \b
-    regrind-ingest demo runs/scissors-leap/demo3d.mcap --rate 120 --drop-detections --out demo120.mcap
+    regrind-ingest demo runs/TASK-HAND/demo3d.mcap --rate 120 --drop-detections --out demo120.mcap
     """
     _start(out, force, task, file)
     d = read_demo(file)

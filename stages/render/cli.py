@@ -1,10 +1,10 @@
 """regrind-render: look at a retargeted reference in its scene (offscreen MuJoCo, no display needed).
 
 \b
-    regrind-render runs/scissors-leap/reference.npz --out runs/scissors-leap/reference.mp4 --force
+    regrind-render runs/TASK-HAND/reference.npz --out runs/TASK-HAND/reference.mp4 --force
     regrind-render reference.npz --out ref.gif --width 320 --height 240 --stride 8 --no-markers
     regrind-render reference.npz --out ref.mp4 --track --azimuth 90 --elevation -20 --distance 0.6
-    regrind-render rollouts.npz --episode 3 --out episode3.mp4 --scene runs/scissors-leap/scene.xml
+    regrind-render rollouts.npz --episode 3 --out episode3.mp4 --scene runs/TASK-HAND/scene.xml
 
 Writes the video (.mp4 H.264, or .gif) and a PNG contact sheet of a few frames beside it
 (--sheet). Markers: object keypoints yellow, robot keypoints red, human keypoints cyan. REFERENCE

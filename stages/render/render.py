@@ -1,6 +1,6 @@
 """Render a retargeted reference (``reference.npz``) in its task-hand scene, offscreen.
 
-    frames = render_reference("runs/scissors-leap/reference.npz", width=640, height=480, fps=30)
+    frames = render_reference(f"runs/{pair}/reference.npz", width=640, height=480, fps=30)
     write_video("reference.mp4", frames, fps=30)
     write_contact_sheet("reference.png", frames[::20])
 

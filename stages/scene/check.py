@@ -3,7 +3,7 @@
 read from the compiled task-hand scene (what every later stage loads), the problems that would
 break retargeting or training, and a picture of the hand.
 
-    report = check_hand("scissors", "path/to/hand.yaml")     # a dict (JSON-ready)
+    report = check_hand(task, "path/to/hand.yaml")           # a dict (JSON-ready)
     sheet = hand_picture(scene, width=320, height=240)[0]    # (H, W, 3) uint8
 
 Positions are in the palm body's frame at the hand's ``default_pose``.

@@ -1,8 +1,8 @@
 """regrind-scene: build the task-hand scene and write it as one MJCF file.
 
 \b
-    regrind-scene --task scissors --hand leap --out runs/scissors-leap/scene.xml --force
-    regrind-scene --all --out-dir runs --force               # all four pairs: runs/<task>-<hand>/scene.xml
+    regrind-scene --task TASK --hand HAND --out runs/TASK-HAND/scene.xml --force   # HAND: a name or a hand.yaml
+    regrind-scene --all --out-dir runs --force               # every registered pair: runs/<task>-<hand>/scene.xml
     regrind-scene --all --out-dir runs --no-visual --force   # physics only (no mesh files needed to load)
     regrind-scene --check --hand path/to/hand.yaml --out hand_check.png   # a new hand's report + picture
 

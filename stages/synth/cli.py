@@ -17,7 +17,7 @@ from .tasks import make_motion
 @click.command(cls=Command, help=__doc__)
 @click.option("--task", type=click.Choice(pairs.tasks()), required=True, help="Scripted task.")
 @seed_option
-@click.option("--out", type=click.Path(), required=True, help="Capture folder to write (e.g. runs/scissors-leap/capture).")
+@click.option("--out", type=click.Path(), required=True, help="Capture folder to write (e.g. runs/TASK-HAND/capture).")
 @force_option
 @click.option("--noise-px", type=float, default=2.0, show_default=True, help="Pixel noise sigma of inlier detections [px].")
 @click.option("--outlier-rate", type=float, default=0.10, show_default=True, help="Fraction of keypoint detections replaced by outliers.")

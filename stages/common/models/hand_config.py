@@ -15,7 +15,7 @@ for a name that is not in the model, the valid choices. Fields (see README "Robo
     fingertip_sites  {thumb, index, middle, ring[, little]: <site>}
     collision_exclude [[body-or-geom, body-or-geom], ...]
     wrist_to_palm    {pos: [3], quat: [4] wxyz}: the palm body frame in the human wrist frame
-    object_scale     {scissors: s, screwdriver: s}
+    object_scale     {<task>: s, ...}: one per registered task (pairs.tasks())
     object_density   optional {<task>: kg/m^3}: the scaled object is a uniform 3D print of this
                      effective density (material density x fill fraction) instead of the object
                      file's steel and plastic

@@ -1,6 +1,6 @@
 """Robot hand models for MuJoCo (and, through their MJCF, Pinocchio and Coal).
 
-    cfg = load_hand_config("leap")          # or "wuji", or a path to a hand.yaml
+    cfg = load_hand_config(hand)            # a hand name (pairs.hands()) or a path to a hand.yaml
     spec = hand_spec(cfg)                   # mujoco.MjSpec: the hand alone, palm body at the top
     model = hand_model(cfg)                 # compiled mujoco.MjModel (palm fixed in the world)
     xml = hand_xml(cfg)                     # self-contained MJCF text (absolute mesh paths)

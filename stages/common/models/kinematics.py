@@ -1,6 +1,6 @@
 """Pinocchio view of a scene MJCF: the same joints, sites and collision geometry as MuJoCo.
 
-    pin_scene = PinScene.from_scene(build_scene("scissors", "leap"))   # or PinScene(xml_text)
+    pin_scene = PinScene.from_scene(build_scene(task, hand))   # or PinScene(xml_text)
     q = pin_scene.q_from_qpos(qpos)                   # MuJoCo qpos -> Pinocchio q
     p = pin_scene.site_positions(qpos, names)         # (S, 3) world positions
     J = pin_scene.site_jacobians(qpos, names)         # (S, 3, nv) in MuJoCo's velocity order

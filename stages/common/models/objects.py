@@ -1,4 +1,4 @@
-"""Task objects (scissors, screwdriver): loaded from their asset, and added to a MuJoCo spec.
+"""Task objects (one per task module): loaded from their asset, and added to a MuJoCo spec.
 
 Each object lives in ``assets/objects/<task>/``: ``object.yaml`` (dimensions, frame, parts, joint,
 masses and inertias, primitive collision geoms, the 50 keypoints) plus visual meshes (binary STL).
@@ -6,15 +6,10 @@ Everything there is written by the generator (``stages.common.models.object_mesh
 module's ``build_object``: ``python -m stages.common.models.object_meshes --rebuild``);
 :func:`load_object` reads only the asset.
 
-Frames (1x scale; an object at scale s is uniformly scaled by s about its body origin):
-
-- scissors: origin at the pivot, the scissors in the body x-y plane, hinge axis +z. Blades along
-  +x (tips at x = +0.085 m), handles along -x (finger rings centred at x = -0.078 m, ring outer
-  edge at x = -0.12 m). Root body ``scissors_bottom`` (ring at y = +0.022 m, z <= 0), child
-  ``scissors_top`` (ring at y = -0.022 m, z >= 0) turned by theta about +z; theta = 0 closed,
-  opening theta > 0. Blade axes: each half's +x.
-- screwdriver: one body; origin at the handle/shaft junction, long axis +y; handle y in
-  [-0.10, 0] (radius 0.016 m), shaft y in [0, 0.12] with the tip at +y.
+Frames (1x scale; an object at scale s is uniformly scaled by s about its body origin): each
+object's ``frame`` field in its object.yaml says where its origin and axes are (written by its task
+module's ``build_object``). An object has one root part (carrying the free joint) and at most one
+hinge, turning a child part by theta about an axis of the parent's frame.
 
 Collision geometry is capsules only (MJX collides capsules with capsules, boxes, spheres and
 planes; no cylinders). Masses come from the visual solids' volumes and material densities.
@@ -66,7 +61,7 @@ class Part:
 
 @dataclass(frozen=True)
 class Hinge:
-    """The scissors' revolute joint: child part turns by theta about ``axis`` at ``pos``
+    """An object's revolute joint (the scissors' pivot): child part turns by theta about ``axis`` at ``pos``
     (both in the parent frame)."""
 
     name: str
@@ -124,14 +119,15 @@ class ObjectModel:
         return np.einsum("...kij,kj->...ki", R, self.keypoints_local) + pp[..., self.keypoint_part, :]
 
     def blade_axes_world(self, pos, quat, joint=None) -> np.ndarray:
-        """Scissors only: each half's body +x in world, (..., 2, 3) as [bottom, top]."""
+        """A two-part hinged object's parts' body +x in world, (..., 2, 3) as [root, child] (the
+        scissors' blade axes: [bottom, top])."""
         if self.hinge is None:
             raise ValueError("blade_axes_world is defined for a two-part hinged object (two blades) only")
         _, pq = self.part_poses(pos, quat, joint)
         return quat_to_mat(pq)[..., :, 0]
 
     def long_axis_world(self, quat) -> np.ndarray:
-        """Screwdriver: body +y (towards the tip) in world, (..., 3)."""
+        """The body +y in world, (..., 3) (the screwdriver's long axis, towards the tip)."""
         return quat_to_mat(np.asarray(quat, dtype=np.float64))[..., :, 1]
 
     # ---- geometry ----

@@ -1,8 +1,8 @@
 """Task-hand scenes: hand on a floating 6-DoF wrist + object + table, one MJCF per pair.
 
-    scene = build_scene("scissors", "leap")      # at the pair's object scale (hand.yaml object_scale)
+    scene = build_scene(task, hand)              # at the pair's object scale (hand.yaml object_scale)
     m = scene.mj_model(); qpos = scene.default_qpos()
-    scene.write("runs/scissors-leap/scene.xml")  # the same file loads in MuJoCo, MJX, Pinocchio, Coal
+    scene.write(f"runs/{task}-{hand}/scene.xml")  # the same file loads in MuJoCo, MJX, Pinocchio, Coal
 
 Layout (fixed, see the common conventions):
 - world: table (collision plane ``table`` at z = 0 with a visual box ``table_visual`` below it);
@@ -12,13 +12,13 @@ Layout (fixed, see the common conventions):
   last link, so palm position = R0 t and rotation = R0 Rx Ry Rz (``Scene.palm_pose`` /
   ``Scene.wrist_qpos``); wrist angles 0 = palm facing the table, fingers along world +x;
 - the hand's joints in hand.yaml order (names as in hand.yaml: the hand is attached without prefix);
-- the object: free joint ``object_free`` then, for the scissors, hinge ``object_hinge``;
+- the object: free joint ``object_free`` then, for a hinged object (the scissors), hinge ``object_hinge``;
 - qpos = [wrist 6, hand J, object 7 (pos, quat wxyz), hinge (0/1)]; qvel = [6, J, 6, (0/1)];
 - actuators: 6 wrist position actuators (named after their joints), then the hand's.
 
 MJX settings: primitives only (capsules, spheres, boxes, one plane), the hand config's excluded
 body pairs plus collision bits so the hand never collides with itself except fingertip-fingertip,
-the two scissors halves never collide with each other, contacts bounded by the custom numerics
+the parts of a hinged object never collide with each other, contacts bounded by the custom numerics
 ``max_contact_points`` / ``max_geom_pairs``; Newton solver with few iterations, implicitfast,
 timestep 1/120 s (`stages.common.rates.PHYSICS_DT`).
 """
@@ -168,7 +168,7 @@ class Scene:
 
     @property
     def qpos_hinge(self) -> slice:
-        """Scissors hinge angle (an empty slice for the screwdriver)."""
+        """The object's hinge angle (an empty slice for an object without a hinge)."""
         j = 13 + self.num_hand_joints
         return slice(j, j + int(self.has_hinge))
 
