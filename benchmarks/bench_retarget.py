@@ -89,10 +89,13 @@ def bench_pair(task: str, hand: str, demo, seconds: float, qp_solver: str = "osq
 
 
 def main() -> None:
+    from stages.common import pairs
+    from stages.common.rates import REFERENCE_RATE_HZ
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--task", default="scissors")
-    ap.add_argument("--hands", default="leap,wuji")
-    ap.add_argument("--seconds", type=float, default=2.0, help="demo seconds retargeted (at 120 Hz)")
+    ap.add_argument("--task", default=pairs.tasks()[0], choices=pairs.tasks())
+    ap.add_argument("--hands", default=",".join(pairs.hands()), help="comma-separated (default: every registered hand)")
+    ap.add_argument("--seconds", type=float, default=2.0, help=f"demo seconds retargeted (at {REFERENCE_RATE_HZ:g} Hz)")
     ap.add_argument("--demo", default=None, help="a demo MCAP instead of the synthetic one")
     ap.add_argument("--out", default=str(RESULTS / "retarget.json"))
     args = ap.parse_args()
@@ -121,7 +124,7 @@ def main() -> None:
         results[hand] = rows
         im = rows["interaction-mesh"]
         ok = ok and im["fps_cpu"] >= TARGET_FPS
-        print(f"retarget {args.task}/{hand}: {im['frames']} frames at 120 Hz, one core (cpu {core})")
+        print(f"retarget {args.task}/{hand}: {im['frames']} frames at {REFERENCE_RATE_HZ:g} Hz, one core (cpu {core})")
         print(f"{'method':24s} {'fps(cpu)':>9s} {'fps(wall)':>9s} {'pen max mm':>11s} {'energy':>10s} {'iters':>6s}")
         for k, r in rows.items():
             print(f"{k:24s} {r['fps_cpu']:9.1f} {r['fps_wall']:9.1f} {r['penetration_max_mm']:11.3f} "
