@@ -199,3 +199,16 @@ def test_chain_rows_recover_a_killed_link(tmp_path):
     (tmp_path / "metrics.jsonl.partial").write_text('{"env_steps": 0}\n{"env_steps": 10}\n{"env_steps": 20}\n')
     assert _chain_rows(m, 10) == '{"env_steps": 0}\n{"env_steps": 10}\n'
     assert _chain_rows(tmp_path / "none.jsonl", 10) == ""
+
+
+def test_summarize_turns_episode_sums_into_per_step_means():
+    from stages.train.train import is_eval_row, summarize
+
+    row = summarize({"episode/length": 100.0, "episode/keypoint_error": 2.0, "episode/support": 50.0,
+                     "episode/reward/contacts": 80.0, "episode/success_at_end": 0.75})
+    assert row["train/keypoint_error"] == pytest.approx(0.02) and row["train/support"] == pytest.approx(0.5)
+    assert row["train/reward/contacts"] == pytest.approx(0.8) and row["train/success_rate"] == 0.75
+    assert not is_eval_row(row)
+    ev = summarize({"eval/avg_episode_length": 50.0, "eval/episode_keypoint_error": 0.5,
+                    "eval/episode_success_at_end": 0.25})
+    assert ev["eval/keypoint_error_m"] == pytest.approx(0.01) and ev["eval/success_rate"] == 0.25 and is_eval_row(ev)

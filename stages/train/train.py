@@ -58,7 +58,7 @@ def summarize(metrics: dict) -> dict:
             out["eval/success_rate"] = out["eval/episode_success_at_end"]
     length = out.get("episode/length")
     if length:  # training episodes (brax's episode logger: means over recently finished episodes)
-        for k in ("keypoint_error", "support"):
+        for k in ("keypoint_error", "support", "reward/contacts"):
             if f"episode/{k}" in out:
                 out[f"train/{k}"] = out[f"episode/{k}"] / length
         if "episode/success_at_end" in out:
@@ -214,6 +214,7 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
             log(f"step {row['env_steps']:>12,d}  training episodes: success {row.get('train/success_rate', float('nan')):5.2f}"
                 f"  keypoint error {1000 * row.get('train/keypoint_error', float('nan')):6.1f} mm"
                 f"  support {row.get('train/support', float('nan')):5.3f}"
+                f"  contact reward {row.get('train/reward/contacts', float('nan')):5.2f}"
                 f"  episode {row.get('train/episode_length', float('nan')):5.0f} steps")
             return
         history.append(row)
