@@ -56,6 +56,10 @@ $(STAMP): pyproject.toml
 	touch $@
 
 $(ALL_TARGETS) $(RUN)/reference.mp4 $(RUN)/policy/policy.npz $(RUN)/evaluation.json $(RUN)/replay.json: | $(STAMP)
+# a stage puts its outputs in place whole (renamed from a temporary file), so a target that changed
+# under a Ctrl-C is complete: make must not delete it (it deleted capture/capture.json from the
+# capture folder synth had just swapped in, and the next synth refused that folder)
+.PRECIOUS: $(ALL_TARGETS) $(RUN)/reference.mp4 $(RUN)/policy/policy.npz $(RUN)/evaluation.json $(RUN)/replay.json
 test test-fast lint bench bench-gpu: | $(STAMP)
 
 # the pair is checked before any stage runs (the registry's rule: a task is a module

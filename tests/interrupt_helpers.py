@@ -4,23 +4,24 @@ finished file into place (tests/kill_hook/sitecustomize.py)."""
 
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 HOOK = Path(__file__).resolve().parent / "kill_hook"
 
 
-def run_killed(cmd, signal_name, name, timeout=300, **kwargs):
-    """Run ``cmd`` (a list; a str is Python code for ``python -c``) in a new process group from the
-    repository root, signalled with ``signal_name`` ("SIGINT", "SIGKILL") just before its first
-    rename into a file called ``name`` (a glob pattern); returns the CompletedProcess (text output)."""
-    if isinstance(cmd, str):
-        cmd = [sys.executable, "-c", cmd]
-    path = os.pathsep.join(p for p in (str(HOOK), str(REPO), str(HOOK.parent), os.environ.get("PYTHONPATH")) if p)
-    env = dict(os.environ, PYTHONPATH=path, REGRIND_TEST_KILL=f"{signal_name} {name}")
+def run_killed(cmd, signal_name=None, name=None, timeout=300, env=None):
+    """Run ``cmd`` (a list) in a new process group from the repository root (with ``env``, default
+    this process's), signalled with ``signal_name`` ("SIGINT", "SIGKILL"; None: not signalled) just
+    before its first rename into a file called ``name`` (a glob pattern; "<name> after": just after
+    it); returns the CompletedProcess (text output)."""
+    env = dict(os.environ if env is None else env)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(HOOK), str(REPO), str(HOOK.parent), env.get("PYTHONPATH")) if p)
+    env.pop("REGRIND_TEST_KILL", None)
+    if signal_name is not None:
+        env["REGRIND_TEST_KILL"] = f"{signal_name} {name}"
     return subprocess.run([str(c) for c in cmd], cwd=REPO, env=env, capture_output=True, text=True,
-                          timeout=timeout, start_new_session=True, **kwargs)
+                          timeout=timeout, start_new_session=True)
 
 
 def hidden(folder):

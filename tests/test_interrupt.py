@@ -7,15 +7,14 @@ run, dense from the first output write on, and just before every rename (a compl
 file not yet in place; between a capture folder's two renames)."""
 
 import os
-import subprocess
+import shutil
 import sys
 from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
 from ingest_helpers import write_capture
-
-REPO = Path(__file__).resolve().parents[1]
+from interrupt_helpers import REPO, hidden, run_killed
 
 
 class _Calls:
@@ -68,6 +67,14 @@ def _files(folder):
     return {str(p.relative_to(folder)): p.read_bytes() if p.is_file() else None for p in folder.rglob("*")}
 
 
+def _digests(folder):
+    """Every file (its sha256 as a provenance input: an NPZ artifact without its measurement arrays,
+    i.e. a reference without its wall-clock solve times) and folder (None) under ``folder``."""
+    from stages.common.artifacts import input_record
+
+    return {str(p.relative_to(folder)): input_record(p)["sha256"] if p.is_file() else None for p in folder.rglob("*")}
+
+
 def _restore(folder, files):
     for p in sorted(folder.rglob("*"), reverse=True):
         if p.is_file():
@@ -95,26 +102,27 @@ def _points(calls, before=3, after=10):
 def assert_interrupt_safe(cli, old_args, new_args, out_dir, before=3, after=10):
     """Write the previous output with ``old_args``; then interrupt a run of ``new_args --force``
     at many points: every time, exit 1 ('Aborted!'), the same files as before and each one its
-    previous or its new bytes (no partial and no temporary file), all of them previous or all new."""
+    previous or its new bytes (no partial and no temporary file), all of them previous or all new
+    (compared by `_digests`: a reference's solve times differ between any two runs)."""
     r = CliRunner().invoke(cli, [str(a) for a in old_args])
     assert r.exit_code == 0, r.output
-    old = _files(out_dir)
+    old_files, old = _files(out_dir), _digests(out_dir)
     r = CliRunner().invoke(cli, [str(a) for a in new_args])  # warm (caches filled, as in the runs below)
     assert r.exit_code == 0, r.output
-    new = _files(out_dir)
+    new = _digests(out_dir)
     assert set(new) == set(old) and any(new[f] != old[f] for f in old), "the new run must change the output"
-    _restore(out_dir, old)
+    _restore(out_dir, old_files)
     calls = _Calls()
     r = _traced(cli, new_args, calls)
-    assert r.exit_code == 0 and _files(out_dir) == new, r.output
+    assert r.exit_code == 0 and _digests(out_dir) == new, r.output
     assert calls.first_write is not None and calls.renames
     points = _points(calls, before, after)
     fired = 0
     for at in points:
-        _restore(out_dir, old)
+        _restore(out_dir, old_files)
         c = _Calls(at)
         r = _traced(cli, new_args, c)
-        now = _files(out_dir)
+        now = _digests(out_dir)
         if not c.fired:  # (a run may make a few calls fewer than the counted one)
             assert r.exit_code == 0 and now == new, (at, r.output)
             continue
@@ -218,19 +226,122 @@ def test_killed_while_the_temporary_file_is_complete(tmp_path):
     r = CliRunner().invoke(scene, ["--task", "scissors", "--hand", "leap", "--out", str(out), "--no-visual"])
     assert r.exit_code == 0, r.output
     old = out.read_bytes()
-    code = ("import os, signal, sys\n"
-            "from stages.scene.cli import main\n"
-            "def kill(frame, event, arg):\n"
-            "    if event == 'call' and frame.f_code.co_name == '_umask_mode':\n"
-            "        os.kill(os.getpid(), signal.SIGKILL)\n"
-            "sys.settrace(kill)\n"
-            f"main(['--task', 'scissors', '--hand', 'leap', '--out', {str(out)!r}, '--force'])\n")
-    p = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120,
-                       env=dict(os.environ, PYTHONPATH=str(REPO)))
+    p = run_killed([sys.executable, "-m", "stages.scene.cli", "--task", "scissors", "--hand", "leap", "--out", out,
+                    "--force"], "SIGKILL", "scene.xml", timeout=120)
     assert p.returncode == -9, p.stdout + p.stderr
     assert out.read_bytes() == old
-    left = [q.name for q in tmp_path.iterdir() if q.name != "scene.xml"]
+    left = hidden(tmp_path)
     assert len(left) == 1 and left[0].startswith(".scene.xml.") and left[0].endswith(".tmp"), left
     r = CliRunner().invoke(scene, ["--task", "scissors", "--hand", "leap", "--out", str(out), "--force"])
     assert r.exit_code == 0, r.output
     assert [q.name for q in tmp_path.iterdir()] == ["scene.xml"] and out.read_bytes() != old
+
+
+@pytest.fixture(scope="module")
+def hand_demo(tmp_path_factory):
+    """A short demo with hand keypoints (0.1 s of synth's scissors motion at the grasp), for regrind-retarget."""
+    from stages.common.artifacts import provenance
+    from stages.common.demo import Demo, write_demo
+    from stages.synth.tasks import make_motion
+
+    m = make_motion("scissors")
+    t0 = m.phases["approach"][1] - 0.2
+    k = (m.t >= t0 - 1e-9) & (m.t <= t0 + 0.1 + 1e-9)
+    demo = Demo(t=m.t[k] - m.t[k][0], object_pos=m.object_pos[k], object_quat=m.object_quat[k], rate_hz=m.rate_hz,
+                source="synth", hand_keypoints=m.keypoints[k], object_joint=m.object_joint[k], task=m.task)
+    return write_demo(tmp_path_factory.mktemp("hand_demo") / "demo.mcap", demo, provenance("synth"))
+
+
+def _retarget_args(demo, out, frames):
+    return ["run", demo, "--task", "scissors", "--hand", "leap", "--out", out, "--method", "ik", "--frames", frames]
+
+
+def test_retarget_interrupted(tmp_path, hand_demo):
+    from stages.retarget.cli import main as retarget
+
+    out = tmp_path / "reference.npz"
+    assert_interrupt_safe(retarget, _retarget_args(hand_demo, out, 6), _retarget_args(hand_demo, out, 8) + ["--force"],
+                          tmp_path, before=2, after=3)
+
+
+def test_retarget_killed(tmp_path, hand_demo):
+    """A real SIGINT (Ctrl-C) or SIGKILL of regrind-retarget just before its finished reference
+    is renamed into place: the previous reference.npz stays whole; the Ctrl-C leaves nothing
+    else, the kill its temporary file, which the re-run (completing) removes."""
+    from stages.common.artifacts import read_npz
+    from stages.retarget.cli import main as retarget
+
+    out = tmp_path / "reference.npz"
+    r = CliRunner().invoke(retarget, [str(a) for a in _retarget_args(hand_demo, out, 6)])
+    assert r.exit_code == 0, r.output
+    old = out.read_bytes()
+    cmd = [Path(sys.executable).parent / "regrind-retarget"] + _retarget_args(hand_demo, out, 8) + ["--force"]
+    p = run_killed(cmd, "SIGINT", "reference.npz", timeout=120)
+    assert p.returncode == 1 and "Aborted!" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert out.read_bytes() == old and hidden(tmp_path) == []
+    p = run_killed(cmd, "SIGKILL", "reference.npz", timeout=120)
+    assert p.returncode == -9, p.stderr
+    left = hidden(tmp_path)
+    assert out.read_bytes() == old and len(left) == 1 and left[0].startswith(".reference.npz."), left
+    r = CliRunner().invoke(retarget, [str(a) for a in cmd[1:]])
+    assert r.exit_code == 0, r.output
+    assert hidden(tmp_path) == [] and len(read_npz(out, "reference").data["t"]) == 8
+
+
+def _make_all(run, sig=None, name=None, seed=0, frames=8):
+    """`make all` into the folder ``run`` with tiny stage options (optionally signalled, see
+    `run_killed`), in a clean make environment (no MAKEFLAGS of a `make test` around it)."""
+    args = ["make", "all", f"RUN={run}", f"SEED={seed}", "SYNTH_OPTS=--duration 2 --cameras 2 --no-preview --quiet",
+            f"RETARGET_OPTS=--method ik --frames {frames}", "AUGMENT_OPTS=--num 2"]
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS", "MAKEOVERRIDES")}
+    return run_killed(args, sig, name, timeout=300, env=env)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("make") is None or not (REPO / ".venv" / ".regrind-setup").exists(),
+                    reason="needs make and the environment of `make setup`")
+def test_make_all_interrupted(tmp_path):
+    """`make all` given a Ctrl-C (SIGINT to make and the stage it runs, as a terminal sends it) or
+    killed (SIGKILL to both) while a stage puts its outputs in place: every output is whole, the
+    files of one stage belong together, make deletes none of them, and the next `make all`
+    completes the chain."""
+    from stages.common.artifacts import input_changed, read_npz
+
+    run = tmp_path / "run"
+    p = _make_all(run)
+    assert p.returncode == 0, p.stdout + p.stderr
+    old = _digests(run)
+    assert {"capture/capture.json", "demo3d_report.json", "reference.npz", "augment.npz", "augment.png"} <= set(old)
+
+    # Ctrl-C just after synth swapped its new capture folder in: make (.PRECIOUS) keeps capture.json
+    os.utime(run / "capture" / "capture.json", (0, 0))  # out of date
+    p = _make_all(run, "SIGINT", "capture after", seed=1)
+    assert p.returncode == -2 and "Deleting" not in p.stderr and "Traceback" not in p.stderr, p.stderr
+    now = _digests(run)
+    capture = [f for f in old if f.startswith("capture/") and old[f] is not None]
+    changed = {f for f in capture if now[f] != old[f]}  # (the seed does not change the calibration)
+    assert changed == set(capture) - {"capture/calibration.json"}, changed
+    assert hidden(run) == [] and hidden(run / "capture") == []
+    assert {f: now[f] for f in now if f not in capture} == {f: old[f] for f in old if f not in capture}
+
+    # Ctrl-C as retarget is about to put its reference in place: the previous reference and
+    # augment stay, the new demo, its report and plot (triangulate) are in place together
+    p = _make_all(run, "SIGINT", "reference.npz", seed=1, frames=9)
+    assert p.returncode == -2 and "Aborted!" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    now = _digests(run)
+    assert all(now[f] != old[f] for f in ("demo.mcap", "demo3d.mcap", "demo3d_report.json", "demo3d_report.png"))
+    assert all(now[f] == old[f] for f in ("scene.xml", "reference.npz", "augment.npz", "augment.png"))
+    assert hidden(run) == []
+
+    # killed between augment's two renames (augment.png new, augment.npz still the previous one):
+    # the journal beside them decided the new pair, and the next make all completes it
+    p = _make_all(run, "SIGKILL", "augment.npz", seed=1, frames=9)
+    assert p.returncode == -9, p.stderr
+    now = _digests(run)
+    assert now["reference.npz"] != old["reference.npz"] and now["augment.npz"] == old["augment.npz"]
+    assert now["augment.png"] != old["augment.png"] and any(n.endswith(".commit") for n in hidden(run))
+    p = _make_all(run, seed=1, frames=9)
+    assert p.returncode == 0 and "regrind-augment" in p.stdout and "regrind-retarget" not in p.stdout, p.stdout
+    assert hidden(run) == [] and _digests(run)["augment.png"] == now["augment.png"]
+    aug = read_npz(run / "augment.npz", "augment")
+    assert not input_changed(aug.provenance["inputs"][0], run / "reference.npz")
