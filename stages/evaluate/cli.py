@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from stages.common.artifacts import check_output, provenance, write_json, write_npz
+from stages.common.artifacts import check_output, provenance, write_json, write_npz, written_together
 from stages.common.cli import Command, force_option, run_cli, seed_option
 from stages.common.errors import InputError
 
@@ -89,14 +89,17 @@ def main(reference: Path, policy: Path | None, zero_residual: bool, out: Path, n
     inputs = [reference] + ([scene] if scene else []) + ([policy] if policy else [])
     prov = provenance("evaluate", {"num_episodes": num_episodes, "training_settings": training_settings,
                                    "starts": starts, "env": cfg.to_dict()}, inputs, seed)
-    write_json(out, "evaluation", summary, prov, {"task": task, "hand": hand, "policy": label,
-                                                   "settings": "training" if training_settings else "evaluation",
-                                                   "plot": png.name}, force=force)
-    plot_rollouts(res, f"{task}-{hand}: {label}", png)
+    with written_together():  # the report, its plot and the rollouts: all previous or all new
+        write_json(out, "evaluation", summary, prov, {"task": task, "hand": hand, "policy": label,
+                                                       "settings": "training" if training_settings else "evaluation",
+                                                       "plot": png.name}, force=force)
+        plot_rollouts(res, f"{task}-{hand}: {label}", png)
+        if rollouts is not None:
+            arrays = dict(res.trajectories(env.layout), success=res.success, keypoint_error=res.keypoint_error)
+            write_npz(rollouts, "rollouts", arrays, prov, {"task": task, "hand": hand, "policy": label,
+                                                           "settings": settings, "dt_s": float(env.dt),
+                                                           "reference": str(reference)}, force=force)
     if rollouts is not None:
-        arrays = dict(res.trajectories(env.layout), success=res.success, keypoint_error=res.keypoint_error)
-        write_npz(rollouts, "rollouts", arrays, prov, {"task": task, "hand": hand, "policy": label, "settings": settings,
-                                                       "dt_s": float(env.dt), "reference": str(reference)}, force=force)
         click.echo(f"wrote {rollouts}")
     ends = ", ".join(f"{k} {v}" for k, v in summary["ends"].items() if v)
     click.echo(f"success {100 * summary['success_rate']:.0f} %, keypoint error mean "

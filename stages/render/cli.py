@@ -71,7 +71,7 @@ def main(reference, out, sheet, no_sheet, sheet_frames, scene, width, height, fp
     backend = choose_backend()  # before mujoco is imported: MUJOCO_GL / PYOPENGL_PLATFORM agree
     import numpy as np
 
-    from stages.common.artifacts import check_output
+    from stages.common.artifacts import check_output, written_together
     from stages.render.render import (
         CameraSpec,
         contact_sheet,
@@ -112,11 +112,13 @@ def main(reference, out, sheet, no_sheet, sheet_frames, scene, width, height, fp
     cam = CameraSpec(lookat=lookat, distance=distance, azimuth=azimuth, elevation=elevation, track=track)
     frames = render_reference(reference, str(scene) if scene else None, width=width, height=height, frames=idx,
                               camera=cam, markers=names, marker_radius=marker_radius, collision=collision)
-    write_video(out, frames, fps=fps, force=force)
+    with written_together():  # the video and its contact sheet: both previous or both new
+        write_video(out, frames, fps=fps, force=force)
+        if sheet is not None:
+            k = sheet_indices(len(frames), sheet_frames)
+            write_png(sheet, contact_sheet(frames[k], labels=[f"t = {t[idx[i]]:.2f} s" for i in k]), force=force)
     click.echo(f"wrote {out} ({len(frames)} frames {width}x{height} at {fps:g} fps, GL {backend})")
     if sheet is not None:
-        k = sheet_indices(len(frames), sheet_frames)
-        write_png(sheet, contact_sheet(frames[k], labels=[f"t = {t[idx[i]]:.2f} s" for i in k]), force=force)
         click.echo(f"wrote {sheet}")
 
 

@@ -9,7 +9,15 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
-from stages.common.artifacts import atomic_path, check_output, provenance, read_json, read_mcap, write_json
+from stages.common.artifacts import (
+    atomic_path,
+    check_output,
+    provenance,
+    read_json,
+    read_mcap,
+    write_json,
+    written_together,
+)
 from stages.common.errors import InputError
 from stages.common.hand_sim import HandDynamics, hand_actuators, load_model
 
@@ -41,9 +49,10 @@ def identify(logs: Sequence[str | Path], scene: str | Path, out: str | Path, max
     prov = provenance("sysid", {"max_delay": max_delay, "max_nfev": max_nfev}, [*logs, scene], seed)
     meta = {"task": meta0["task"], "hand": meta0["hand"], "scene": str(scene), "period_s": period,
             "logs": [str(p) for p in logs], **({"plot": png.name} if plot else {})}
-    write_json(out, "sysid", doc, prov, meta, force=force)
-    if plot:
-        plot_fit(data, m, res, names, png)
+    with written_together():  # the fit and its plot: both previous or both new
+        write_json(out, "sysid", doc, prov, meta, force=force)
+        if plot:
+            plot_fit(data, m, res, names, png)
     return Path(out), res
 
 
@@ -88,14 +97,15 @@ def apply_to_scene(sysid: str | Path, scene: str | Path, out: str | Path, overri
         for attr, v in (("damping", dyn.damping[j]), ("armature", dyn.armature[j]), ("frictionloss", dyn.frictionloss[j])):
             _set_first(jnt, attr, float(v))
     spec.compile()
-    with atomic_path(out, force=force) as tmp:
-        tmp.write_text(spec.to_xml())
-    if overrides is not None:
-        import yaml
+    with written_together():  # the scene and its env overrides: both previous or both new
+        with atomic_path(out, force=force) as tmp:
+            tmp.write_text(spec.to_xml())
+        if overrides is not None:
+            import yaml
 
-        with atomic_path(overrides, force=force) as tmp:
-            tmp.write_text(f"# from {sysid}: identified delay {dyn.delay} control steps\n"
-                           + yaml.safe_dump(env_overrides(dyn.delay), sort_keys=True))
+            with atomic_path(overrides, force=force) as tmp:
+                tmp.write_text(f"# from {sysid}: identified delay {dyn.delay} control steps\n"
+                               + yaml.safe_dump(env_overrides(dyn.delay), sort_keys=True))
     return Path(out)
 
 
