@@ -343,7 +343,8 @@ def test_cli_help_keeps_the_example_lines():
 
     h = CliRunner().invoke(main, ["--help"]).output
     lines = [ln.strip() for ln in h.splitlines()]  # one example per line, not re-wrapped
-    assert "regrind-scene --task scissors --hand leap --out runs/scissors-leap/scene.xml --force" in lines
+    assert ("regrind-scene --task TASK --hand HAND --out runs/TASK-HAND/scene.xml --force   # HAND: a name or a "
+            "hand.yaml") in lines
 
 
 def test_scene_file_records_its_provenance_and_stays_deterministic(tmp_path):
