@@ -1,4 +1,5 @@
-"""Shared by the deploy and sysid tests: a tiny scissors-LEAP pair and an untrained policy bundle."""
+"""Shared by the deploy and sysid tests: a tiny scissors pair (LEAP or WUJI), an untrained policy
+bundle, and a hand part that echoes its targets."""
 
 import numpy as np
 
@@ -28,13 +29,35 @@ def write_toy_policy(path, task="scissors", hand="leap", nu=22, hidden=(16, 16),
     return path
 
 
-def write_pair(d, T=90):
+def write_pair(d, T=90, hand="leap"):
     """scene.xml + reference.npz (the still reference lifted 0.1 m over T frames at 120 Hz) in d."""
     from reference_helpers import write_still_reference
 
     from stages.common.models.scene import build_scene
 
-    scene = build_scene("scissors", "leap", visual=False)
+    scene = build_scene("scissors", hand, visual=False)
     scene.write(d / "scene.xml")
     write_still_reference(d / "reference.npz", scene, T=T)
     return d / "scene.xml", d / "reference.npz"
+
+
+class EchoHand:
+    """A hand part of a `Composite` robot that reads back what it was sent (for tests of the other parts)."""
+
+    def __init__(self, clock, n):
+        self.clock, self.q = clock, np.zeros(n)
+
+    def start(self, q):
+        self.q = np.asarray(q, float).copy()
+
+    def read(self):
+        return self.clock.now(), self.q.copy(), np.full(len(self.q), np.nan)
+
+    def send(self, q):
+        self.q = np.asarray(q, float).copy()
+
+    def stop(self):
+        pass
+
+    def config(self):
+        return {"hand": "echo"}

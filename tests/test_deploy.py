@@ -255,34 +255,3 @@ def test_leap_backend_drives_the_virtual_servo_chain(pair):
         chain.close()
     with pytest.raises(InputError, match=r"/dev/ttyUSB97: cannot open the serial port"):
         LeapHand("/dev/ttyUSB97", names, WallClock()).start(np.zeros(16))
-
-
-def test_natnet_stream_gives_the_rigid_body_pose():
-    """A UDP stream in the NatNet frame-of-data layout: the listener reports the object's pose (wxyz)."""
-    import socket
-
-    from stages.deploy.backend import WallClock
-    from stages.deploy.natnet import NatNetMocap, pack_frame, parse_rigid_bodies
-
-    q = np.array([np.cos(0.3), 0.0, 0.0, np.sin(0.3)])
-    pkt = pack_frame(5, {1: (np.array([0.1, -0.2, 0.3]), q), 2: (np.zeros(3), np.array([1.0, 0, 0, 0]))})
-    frame, bodies = parse_rigid_bodies(pkt)
-    assert frame == 5 and np.allclose(bodies[1][1], q, atol=1e-6) and bodies[1][2]
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
-    mocap = NatNetMocap("127.0.0.1", port, 1, WallClock())
-    mocap.start()
-    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        deadline = time.time() + 5
-        while mocap.read() is None and time.time() < deadline:
-            tx.sendto(pkt, ("127.0.0.1", port))
-            time.sleep(0.01)
-        pose = mocap.read()
-        assert pose is not None and np.allclose(pose.pos, [0.1, -0.2, 0.3], atol=1e-6)
-        assert np.allclose(pose.quat, q, atol=1e-6)
-    finally:
-        tx.close()
-        mocap.stop()

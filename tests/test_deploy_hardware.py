@@ -8,6 +8,7 @@ import types
 
 import numpy as np
 import pytest
+from deploy_helpers import EchoHand
 
 # UR5e standard DH table (Universal Robots' published kinematic parameters), for the independent FK
 DH_A = [0.0, -0.425, -0.3922, 0.0, 0.0, 0.0]
@@ -200,7 +201,7 @@ def test_ur5e_in_the_control_loop_and_dry_run(monkeypatch, tmp_path):
     arm, robot, R0 = _arm(monkeypatch)
     w0 = WristFrames(R0, arm.base_pose, arm.flange_to_wrist).wrist(pin.SE3(dh_fk(HOME)))
     clock = WallClock()
-    hand = _EchoHand(clock, 2)
+    hand = EchoHand(clock, 2)
     K = 12
     targets = np.repeat(np.r_[w0, 0.1, 0.2][None], K, axis=0)
     targets[:, 2] += np.linspace(0, 0.02, K)
@@ -229,28 +230,6 @@ def test_ur5e_in_the_control_loop_and_dry_run(monkeypatch, tmp_path):
 
     with pytest.raises(InputError, match="--ur-base.*required with --arm ur5e"):
         make_arm(None, "ur5e", {}, WallClock())
-
-
-class _EchoHand:
-    """A hand part that reads back what it was sent (the arm is what this test exercises)."""
-
-    def __init__(self, clock, n):
-        self.clock, self.q = clock, np.zeros(n)
-
-    def start(self, q):
-        self.q = np.asarray(q, float).copy()
-
-    def read(self):
-        return self.clock.now(), self.q.copy(), np.full(len(self.q), np.nan)
-
-    def send(self, q):
-        self.q = np.asarray(q, float).copy()
-
-    def stop(self):
-        pass
-
-    def config(self):
-        return {"hand": "echo"}
 
 
 # ------------------------------------------------------------------------------------ wuji

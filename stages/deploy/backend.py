@@ -5,7 +5,8 @@ actuated joints: 6 wrist coordinates from the arm, then the hand's), ``read_obje
 ObjectPose | None``, ``send(target)`` (the same layout), ``stop()``, ``config()``. The sim backend
 is one; hardware is `Composite` of a hand (`leap`, `wuji`), an arm (`ur5e`, or `HeldWrist` for a
 hand on a fixed mount) and a mocap source (`natnet`, `replay`), each with ``start/read/send/stop/
-config`` of its own, on the wall clock.
+config`` of its own, on the wall clock; a part may also have ``log_rows()``: (topic, row) pairs
+the loop writes to the log each tick (the UR5e's joints, NatNet's frame timing).
 """
 
 from __future__ import annotations
@@ -118,6 +119,10 @@ class Composite:
     def send(self, target: np.ndarray) -> None:
         self.arm.send(target[:6])
         self.hand.send(target[6:])
+
+    def log_rows(self) -> list[tuple[str, dict]]:
+        """(topic, row) of the parts that log channels of their own (``log_rows``), since the last call."""
+        return [r for part in (self.hand, self.arm, self.mocap) if hasattr(part, "log_rows") for r in part.log_rows()]
 
     def stop(self) -> None:
         for part in (self.hand, self.arm, self.mocap):

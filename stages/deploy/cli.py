@@ -44,7 +44,10 @@ def backend_options(f):
         click.option("--wuji-effort-limit", type=float, default=0.5, show_default=True,
                      help="wuji: firmware effort limit [A] (at most 1.5)"),
         click.option("--natnet-server", default="127.0.0.1", show_default=True, help="natnet: Motive's address"),
-        click.option("--natnet-port", type=int, default=1511, show_default=True, help="natnet: data port (multicast/unicast)"),
+        click.option("--natnet-port", type=int, default=1511, show_default=True,
+                     help="natnet: data port (multicast/unicast; the one Motive reports wins)"),
+        click.option("--natnet-command-port", type=int, default=1510, show_default=True,
+                     help="natnet: Motive's command port (asked for the stream's version and clock)"),
         click.option("--rigid-body", type=int, default=1, show_default=True, help="natnet: the object's rigid body id"),
         click.option("--mocap-log", type=click.Path(path_type=Path), default=None, help="replay mocap: a demo/deploy MCAP"),
         click.option("--ur-host", default="192.168.1.10", show_default=True, help="ur5e: the controller's address"),
@@ -84,8 +87,8 @@ def _pose7(text: str | None, option: str):
 
 
 def _hardware(kw):
-    keys = ("arm", "mocap", "port", "baudrate", "current_limit", "natnet_server", "natnet_port", "rigid_body",
-            "mocap_log", "ur_host", "ur_speed_limit", "wuji_serial", "wuji_effort_limit")
+    keys = ("arm", "mocap", "port", "baudrate", "current_limit", "natnet_server", "natnet_port", "natnet_command_port",
+            "rigid_body", "mocap_log", "ur_host", "ur_speed_limit", "wuji_serial", "wuji_effort_limit")
     return {**{k: kw[k] for k in keys}, "ur_base": _pose7(kw["ur_base"], "--ur-base"),
             "ur_mount": _pose7(kw["ur_mount"], "--ur-mount")}
 

@@ -22,6 +22,7 @@ from stages.common.errors import InputError
 from stages.common.schema import message_json_schema
 
 KIND = "deploy_log"
+SAMPLE_CHANNELS = ("/mocap/natnet",)  # rows at their source's rate; every other channel has one row per tick
 
 
 def partial_path(out: str | Path) -> Path:
@@ -142,8 +143,9 @@ def recover(partial: str | Path, out: str | Path, force: bool = False) -> tuple[
     ticks = rows.get("/deploy/tick", [])
     if not ticks:
         raise InputError(partial, "/deploy/tick", "holds no complete tick")
-    n = min(len(v) for v in rows.values())  # the last tick may have only some of its channels
-    rows = {k: v[:n] for k, v in rows.items()}
+    # the last tick may have only some of its once-a-tick channels; sample streams keep every row
+    n = min(len(v) for k, v in rows.items() if k not in SAMPLE_CHANNELS)
+    rows = {k: v if k in SAMPLE_CHANNELS else v[:n] for k, v in rows.items()}
     meta = dict(header.get("meta", {}), stop_reason="killed")
     meta.setdefault("summary", {})["ticks"] = n
     write_mcap(out, KIND, stack_rows(rows), header["provenance"], meta, force=force)

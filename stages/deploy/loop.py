@@ -68,6 +68,7 @@ def control_loop(robot, safety: Safety, log: LogWriter, period: float, *, io: Tr
                                                                         io.reference_targets(0)), np.float64)
     wall = getattr(robot, "wall_now", robot.now)
     truth = getattr(robot, "true_object", None)
+    extra_rows = getattr(robot, "log_rows", None)  # hardware parts' own channels (arm joints, mocap frames)
     realtime = bool(getattr(robot, "realtime", True))  # the sim backend may run faster than real time
     nan_obs = np.full(io.observation_size if io is not None else 1, np.nan)
     stop_reason, k, overruns = "steps", 0, 0
@@ -125,6 +126,8 @@ def control_loop(robot, safety: Safety, log: LogWriter, period: float, *, io: Tr
                 if truth is not None:
                     p, q, th = truth()
                     log.write("/sim/truth", {"t": now, "object_pos": p, "object_quat": q, "object_joint": th})
+                for topic, row in extra_rows() if extra_rows is not None else ():
+                    log.write(topic, row)
                 log.flush()
                 if on_tick is not None:
                     on_tick(k)
@@ -138,4 +141,5 @@ def control_loop(robot, safety: Safety, log: LogWriter, period: float, *, io: Tr
     finally:
         robot.stop()
         log.meta["stop_reason"] = stop_reason
+        log.meta["backend_config"] = robot.config()  # with what the parts learnt at start (e.g. Motive's clock)
     return LoopResult(k, stop_reason, overruns)

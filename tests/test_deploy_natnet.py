@@ -1,0 +1,316 @@
+"""regrind-deploy's NatNet mocap source against packets built here, struct-packed per the NatNet
+SDK's documented layouts (PacketClient / NatNetClient.py / NatNetTypes.h), with known numbers:
+the frame's timing fields, the latencies the SDK defines from them, the pose stamped with its
+capture time, a fake Motive answering NAT_CONNECT and streaming over UDP, and the deploy log's
+``/mocap/natnet`` rows."""
+
+import socket
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+from deploy_helpers import EchoHand
+
+HZ = 10_000_000  # Motive's HighResClockFrequency (QueryPerformanceCounter on Windows: 10 MHz)
+MID = 123_456_789_000  # camera mid-exposure [ticks]
+RECEIVED = MID + 41_000  # camera data reached Motive 4.1 ms later
+TRANSMIT = RECEIVED + 9_000  # and was sent 0.9 ms after that: system latency 5.0 ms, software 0.9 ms
+
+
+# ------------------------------------------------------------------------ the test's own encoder
+
+
+def _section(count, payload, sized):
+    """A frame section: int32 count, then (NatNet 4.1+) int32 byte size, then the elements."""
+    return struct.pack("<i", count) + (struct.pack("<i", len(payload)) if sized else b"") + payload
+
+
+def _rigid_body(rid, pos, q_wxyz, tracked=True, err=0.0004):
+    w, x, y, z = q_wxyz
+    return struct.pack("<i", rid) + struct.pack("<3f", *pos) + struct.pack("<4f", x, y, z, w) + struct.pack(
+        "<f", err) + struct.pack("<h", 1 if tracked else 0)
+
+
+def _marker(mid, pos):  # labeled / asset marker: id, x y z, size, params, residual
+    return struct.pack("<i3ffhf", mid, *pos, 0.014, 0, 0.0002)
+
+
+def _analog(did, channels):  # force plate or device: id, channel count, per channel frames
+    out = struct.pack("<ii", did, len(channels))
+    for frames in channels:
+        out += struct.pack("<i", len(frames)) + struct.pack(f"<{len(frames)}f", *frames)
+    return out
+
+
+def natnet_frame(number, bodies, version=(4, 1), mid=MID, received=RECEIVED, transmit=TRANSMIT,
+                 precision=(1_700_000_000, 2_147_483_648), timestamp=1234.5, timecode=(9 << 24) | (41 << 16) | 7,
+                 timecode_sub=3):
+    """A NAT_FRAMEOFDATA datagram with the given rigid bodies {id: (pos, quat wxyz, tracked)} and
+    something in every other section (marker set, unlabeled markers, a skeleton, an asset on 4.1+,
+    labeled markers, a force plate, a device)."""
+    sized = tuple(version) >= (4, 1)
+    p = struct.pack("<i", number)
+    p += _section(1, b"ball\0" + struct.pack("<i", 2) + struct.pack("<6f", 0.1, 0.2, 0.3, 0.4, 0.5, 0.6), sized)
+    p += _section(3, struct.pack("<9f", *np.arange(9.0)), sized)
+    p += _section(len(bodies), b"".join(_rigid_body(i, *b) for i, b in bodies.items()), sized)
+    bones = _rigid_body(70, (0, 0, 1), (1, 0, 0, 0)) + _rigid_body(71, (0, 0, 2), (1, 0, 0, 0))
+    p += _section(1, struct.pack("<ii", 7, 2) + bones, sized)
+    if sized:  # assets (Motive 3.1 / NatNet 4.1): id, rigid bodies, markers
+        asset = struct.pack("<ii", 40, 1) + _rigid_body(41, (1, 1, 1), (1, 0, 0, 0)) + struct.pack("<i", 2)
+        p += _section(1, asset + _marker(42, (1, 1, 1.1)) + _marker(43, (1, 1, 1.2)), sized)
+    p += _section(2, _marker(5, (0.5, 0, 0)) + _marker(6, (0.6, 0, 0)), sized)
+    p += _section(1, _analog(3, [[1.0], [2.0, 3.0]]), sized)
+    p += _section(1, _analog(9, [[4.0, 5.0, 6.0]]), sized)
+    p += struct.pack("<IIdQQQ", timecode, timecode_sub, timestamp, mid, received, transmit)
+    if sized and precision is not None:
+        p += struct.pack("<II", *precision)
+    p += struct.pack("<hi", 0b01, 0)  # params (recording), end of data
+    return struct.pack("<HH", 7, len(p)) + p
+
+
+def server_info(natnet=(4, 1, 0, 0), clock_hz=HZ, data_port=1511, multicast=False, group=(239, 255, 42, 99)):
+    """NAT_SERVERINFO: sSender_Server, packed (name, app version, NatNet version, clock, data port,
+    multicast flag, multicast group)."""
+    p = b"Motive".ljust(256, b"\0") + bytes([3, 1, 0, 0]) + bytes(natnet)
+    p += struct.pack("<QH?", clock_hz, data_port, multicast) + bytes(group)
+    return struct.pack("<HH", 1, len(p)) + p
+
+
+Q = np.array([np.cos(0.3), 0.0, np.sin(0.3), 0.0])  # wxyz
+BODIES = {1: ((0.1, -0.2, 0.3), Q, True), 2: ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), False)}
+
+
+# ------------------------------------------------------------------------------------ parsing
+
+
+@pytest.mark.parametrize("version,precision", [((4, 1), (1_700_000_000, 5)), ((4, 1), None), ((4, 0), None),
+                                               ((3, 1), None)])
+def test_frame_timing_fields_and_latencies(version, precision):
+    """Every section walked (4.1+: by its byte size), the rigid bodies, and the suffix's timing
+    fields as packed; latencies as the SDK defines them."""
+    from stages.deploy.natnet import parse_frame
+
+    f = parse_frame(natnet_frame(812, BODIES, version, precision=precision), version)
+    assert f is not None and f.number == 812
+    pos, q, tracked = f.bodies[1]
+    np.testing.assert_allclose(pos, [0.1, -0.2, 0.3], atol=1e-7)
+    np.testing.assert_allclose(q, Q, atol=1e-7)
+    assert tracked and not f.bodies[2][2]
+    tm = f.timing
+    assert (tm.mid_exposure, tm.data_received, tm.transmit) == (MID, RECEIVED, TRANSMIT)
+    assert tm.timestamp == 1234.5 and tm.timecode == (9 << 24) | (41 << 16) | 7 and tm.timecode_sub == 3
+    assert tm.params == 1
+    assert (tm.precision_s, tm.precision_frac) == (precision if precision else (None, None))
+    assert tm.system_latency(HZ) == pytest.approx(5.0e-3, abs=1e-12)
+    assert tm.software_latency(HZ) == pytest.approx(0.9e-3, abs=1e-12)
+    assert tm.latency(HZ) == tm.system_latency(HZ)
+
+
+def test_frames_that_do_not_fit_their_version_are_dropped():
+    """A 4.1 frame read as 3.1 (or the reverse), a truncated one, another message: None. A frame
+    without a mid-exposure stamp (USB cameras, playback) has the software latency only."""
+    from stages.deploy.natnet import parse_frame, parse_server_info
+
+    pkt41, pkt31 = natnet_frame(1, BODIES, (4, 1)), natnet_frame(1, BODIES, (3, 1))
+    assert parse_frame(pkt41, (3, 1)) is None and parse_frame(pkt31, (4, 1)) is None
+    assert parse_frame(pkt41[:-9], (4, 1)) is None
+    short = bytearray(pkt41)
+    struct.pack_into("<H", short, 2, len(pkt41) - 4 + 8)  # a size past the datagram's end
+    assert parse_frame(bytes(short), (4, 1)) is None
+    assert parse_frame(server_info(), (4, 1)) is None and parse_frame(b"\x07", (4, 1)) is None
+    tm = parse_frame(natnet_frame(2, BODIES, (4, 1), mid=0), (4, 1)).timing
+    assert np.isnan(tm.system_latency(HZ)) and tm.latency(HZ) == pytest.approx(0.9e-3, abs=1e-12)
+    info = parse_server_info(server_info(data_port=1600, multicast=True))
+    assert (info.app, info.app_version, info.natnet_version) == ("Motive", (3, 1, 0, 0), (4, 1, 0, 0))
+    assert info.clock_hz == HZ and info.data_port == 1600 and info.multicast and info.multicast_group == "239.255.42.99"
+
+
+# ------------------------------------------------------------------------------------ live stream
+
+
+def _free_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class FakeMotive:
+    """Motive's side: answers NAT_CONNECT on a command port with ``info`` and, once asked, streams
+    ``frames(i)`` (datagrams) to ``group`` (an address or a multicast group) at the data port at
+    ``rate`` Hz until stopped."""
+
+    def __init__(self, info, data_port, frames, rate=120.0, group="127.0.0.1"):
+        self.cmd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.cmd.bind(("127.0.0.1", 0))
+        self.cmd.settimeout(0.05)
+        self.command_port = self.cmd.getsockname()[1]
+        self.info, self.data_port, self.frames, self.rate, self.group = info, data_port, frames, rate, group
+        self.requests, self.sent = [], []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(2)
+        self.cmd.close()
+
+    def _run(self):
+        out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        out.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+        i, streaming = 0, False
+        while not self._stop.is_set():
+            try:
+                data, addr = self.cmd.recvfrom(65536)
+                self.requests.append(data)
+                if struct.unpack_from("<H", data)[0] == 0:
+                    self.cmd.sendto(self.info, addr)
+                    if not streaming:
+                        streaming, t0 = True, time.perf_counter()
+            except socket.timeout:
+                pass
+            while streaming and len(self.sent) < (time.perf_counter() - t0) * self.rate:
+                out.sendto(self.frames(i), (self.group, self.data_port))
+                self.sent.append(time.perf_counter())
+                i += 1
+            self._stop.wait(1e-3)
+        out.close()
+
+
+def test_natnet_stream_stamps_the_pose_with_its_capture_time():
+    """Through UDP: NAT_CONNECT (273 zero bytes) asks the version and clock; the listener reports
+    the object's pose (wxyz) stamped arrival - 5.0 ms, and one log row per frame with the timing."""
+    from stages.deploy.backend import WallClock
+    from stages.deploy.natnet import NatNetMocap
+
+    port = _free_port()
+    with FakeMotive(server_info(data_port=port), port, lambda i: natnet_frame(100 + i, BODIES)) as motive:
+        clock = WallClock()
+        mocap = NatNetMocap("127.0.0.1", port, 1, clock, command_port=motive.command_port)
+        mocap.start()
+        try:
+            deadline = time.time() + 5
+            while mocap.frames < 3 and time.time() < deadline:
+                time.sleep(0.01)
+            pose = mocap.read()
+            rows = [r for _, r in mocap.log_rows()]
+        finally:
+            mocap.stop()
+    req = motive.requests[0]
+    assert struct.unpack_from("<HH", req) == (0, 273) and req[4:] == bytes(273)
+    assert pose is not None and len(rows) >= 3
+    np.testing.assert_allclose(pose.pos, [0.1, -0.2, 0.3], atol=1e-6)
+    np.testing.assert_allclose(pose.quat, Q, atol=1e-6)
+    last = [r for r in rows if r["t_capture"] == pose.t][0]
+    assert pose.t == pytest.approx(last["t"] - 5.0e-3, abs=1e-12)
+    for r in rows:
+        assert r["latency_s"] == pytest.approx(5.0e-3, abs=1e-12) and r["tracked"]
+        assert r["software_latency_s"] == pytest.approx(0.9e-3, abs=1e-12)
+        assert r["system_latency_s"] == pytest.approx(5.0e-3, abs=1e-12)
+        assert (r["mid_exposure_ticks"], r["data_received_ticks"], r["transmit_ticks"]) == (MID, RECEIVED, TRANSMIT)
+        assert r["clock_hz"] == HZ and r["motive_timestamp_s"] == 1234.5
+    assert np.all(np.diff([r["natnet_frame"] for r in rows]) == 1) and rows[0]["natnet_frame"] >= 100
+    cfg = mocap.config()
+    assert cfg["port"] == port and cfg["natnet_version"] == [4, 1, 0, 0] and cfg["clock_hz"] == HZ
+
+
+@pytest.mark.parametrize("multicast", [False, True])
+def test_natnet_listens_where_motive_says(multicast):
+    """The data port Motive reports wins over the configured one; a multicast stream's group is joined."""
+    from stages.common.errors import InputError
+    from stages.deploy.backend import WallClock
+    from stages.deploy.natnet import NatNetMocap
+
+    port = _free_port()
+    info = server_info(data_port=port, multicast=multicast, group=(239, 255, 42, 99))
+    with FakeMotive(info, port, lambda i: natnet_frame(i, BODIES), group="239.255.42.99" if multicast else "127.0.0.1") \
+            as motive:
+        mocap = NatNetMocap("127.0.0.1", _free_port(), 1, WallClock(), command_port=motive.command_port)
+        try:
+            mocap.start()
+        except InputError as e:
+            if multicast and "multicast" in str(e):
+                pytest.skip(f"no multicast on this machine: {e}")
+            raise
+        try:
+            deadline = time.time() + 5
+            while mocap.frames < 2 and time.time() < deadline:
+                time.sleep(0.01)
+        finally:
+            mocap.stop()
+    assert mocap.port_num == port and mocap.frames >= 2
+    assert mocap.config()["multicast"] is multicast
+
+
+def test_natnet_server_errors_are_one_line():
+    from stages.common.errors import InputError
+    from stages.deploy.natnet import query_server
+
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))
+    try:
+        with pytest.raises(InputError, match=r"natnet 127\.0\.0\.1:\d+: no answer to NAT_CONNECT in 2 tries"):
+            query_server("127.0.0.1", silent.getsockname()[1], timeout=0.05, tries=2)
+    finally:
+        silent.close()
+    with FakeMotive(server_info(natnet=(2, 10, 0, 0)), _free_port(), lambda i: b"") as old:
+        with pytest.raises(InputError, match=r"NatNet version.*is 2\.10\.0\.0; frames carry timestamps from NatNet 3\.0"):
+            query_server("127.0.0.1", old.command_port)
+
+
+def test_natnet_timing_in_the_deploy_log(tmp_path):
+    """A short deploy loop on a NatNet stream whose latency changes frame to frame: the log's
+    ``/mocap/natnet`` rows carry each frame's numbers, and every tick's object pose and age are
+    the newest frame's, aged from its capture time (arrival - its own latency)."""
+    from stages.common.artifacts import provenance, read_mcap
+    from stages.deploy.backend import Composite, HeldWrist, WallClock
+    from stages.deploy.log import LogWriter
+    from stages.deploy.loop import control_loop
+    from stages.deploy.natnet import NatNetMocap
+    from stages.deploy.safety import Safety
+
+    def frame(i):  # the object moves 1 mm per frame; the latency is 3 + (i mod 5) ms
+        lat = (3 + i % 5) * HZ // 1000
+        return natnet_frame(i, {1: ((0.001 * i, 0.0, 0.1), Q, True)}, mid=MID + i * HZ // 120,
+                            received=MID + i * HZ // 120 + lat - 5000, transmit=MID + i * HZ // 120 + lat)
+
+    port = _free_port()
+    with FakeMotive(server_info(data_port=port), port, frame, rate=120.0) as motive:
+        clock = WallClock()
+        robot = Composite(EchoHand(clock, 2), HeldWrist(clock),
+                          NatNetMocap("127.0.0.1", port, 1, clock, command_port=motive.command_port), clock)
+        K = 12
+        targets = np.zeros((K, 8))
+        safety = Safety(np.full(8, -1.0), np.full(8, 1.0), np.full(8, 1.0), targets[0], stale_after=0.2)
+        log = LogWriter(tmp_path / "natnet.mcap", provenance("test", {}, [], 0),
+                        {"command": "replay", "task": "scissors", "hand": "echo", "backend": "echo+none+natnet",
+                         "backend_config": robot.config(), "period_s": 1 / 30, "dry_run": False,
+                         "actuator_names": [], "scene": "none"})
+        res = control_loop(robot, safety, log, 1 / 30, targets=targets, start_target=targets[0])
+        log.finish({"stop_reason": res.stop_reason})
+    art = read_mcap(tmp_path / "natnet.mcap", "deploy_log")
+    nat, tick = art.data["/mocap/natnet"], art.data["/deploy/tick"]
+    n = nat["natnet_frame"]
+    assert len(n) >= 20 and np.all(np.diff(n) == 1)  # every frame once, in order (loopback drops none)
+    lat = (3 + n % 5) * 1e-3
+    np.testing.assert_allclose(nat["latency_s"], lat, atol=1e-12)
+    np.testing.assert_allclose(nat["system_latency_s"], lat, atol=1e-12)
+    np.testing.assert_allclose(nat["software_latency_s"], 5e-4, atol=1e-12)
+    np.testing.assert_allclose(nat["t_capture"], nat["t"] - lat, atol=1e-12)
+    np.testing.assert_array_equal(nat["transmit_ticks"], MID + n * HZ // 120 + (3 + n % 5) * HZ // 1000)
+    np.testing.assert_allclose(nat["object_pos"][:, 0], 0.001 * n, atol=1e-7)
+    seen = np.isfinite(tick["object_age"])
+    assert seen[2:].all()
+    for k in np.flatnonzero(seen):  # a tick's pose is one of the newest frames that arrived by its time
+        recent = np.flatnonzero(nat["t"] <= tick["t"][k])[-3:]
+        j = recent[np.argmin(np.abs(nat["object_pos"][recent, 0] - tick["object_pos"][k, 0]))]
+        assert tick["object_pos"][k, 0] == nat["object_pos"][j, 0]
+        assert tick["object_age"][k] == pytest.approx(tick["t"][k] - nat["t_capture"][j], abs=1e-9)
+        assert tick["object_age"][k] >= lat[j] - 1e-12
+    cfg = art.meta["backend_config"]["mocap"]
+    assert cfg["clock_hz"] == HZ and cfg["natnet_version"] == [4, 1, 0, 0] and cfg["frames"] >= len(n)
