@@ -9,6 +9,7 @@ from stages.common.geometry import quat_to_mat
 from stages.common.models.collision import DISTANCE_CUTOFF, SceneCollision
 from stages.common.models.kinematics import PinScene
 from stages.common.models.scene import TIMESTEP, WRIST_JOINTS, build_scene
+from stages.common.yaml_file import read_yaml_mapping
 
 PAIRS = pairs.pairs()
 _SCENES = {}
@@ -56,7 +57,8 @@ def test_layout_and_default_pose(task, hand):
     assert [m.jnt_qposadr[m.joint(n).id] for n in expect[6:6 + len(s.cfg.joints)]] == list(range(6, 6 + len(s.cfg.joints)))
     assert m.jnt_qposadr[m.joint("object_free").id] == s.qpos_object.start
     assert [m.actuator(i).name for i in range(m.nu)] == list(WRIST_JOINTS) + list(s.cfg.joints)
-    assert s.object_scale == s.cfg.object_scale[task] == {"leap": {"scissors": 2.0, "screwdriver": 1.5}, "wuji": {"scissors": 1.0, "screwdriver": 1.0}}[hand][task]
+    # the scene's object scale is the hand.yaml's (read here as plain YAML, beside the config loader)
+    assert s.object_scale == s.cfg.object_scale[task] == read_yaml_mapping(pairs.hand_yaml(hand))["object_scale"][task]
     # wrist qpos -> palm pose: R = R0 Rx Ry Rz, position = R0 t; R0 palm-down (identity for LEAP)
     d = mujoco.MjData(m)
     q = s.default_qpos()
