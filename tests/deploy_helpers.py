@@ -4,9 +4,11 @@ bundle, and a hand part that echoes its targets."""
 import numpy as np
 
 
-def write_toy_policy(path, task="scissors", hand="leap", nu=22, hidden=(16, 16), seed=0, env_config=None):
+def write_toy_policy(path, task="scissors", hand="leap", nu=22, hidden=(16, 16), seed=0, env_config=None,
+                     gain=0.3):
     """A policy bundle with random actor weights (the untrained toy): its actions are small, smooth
-    functions of the observation, which is all deploy needs to exercise the path."""
+    functions of the observation, which is all deploy needs to exercise the path (a larger ``gain``
+    on the weights drives them to their +-1 bounds: targets that move as far as the limits let)."""
     from stages.common.artifacts import provenance, write_npz
     from stages.env.config import default_config
 
@@ -17,7 +19,7 @@ def write_toy_policy(path, task="scissors", hand="leap", nu=22, hidden=(16, 16),
               "params/normalizer/std/state": np.full(obs, 2.0, np.float32)}
     sizes = [obs, *hidden, 2 * nu]
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
-        arrays[f"params/policy/params/hidden_{i}/kernel"] = (rng.normal(0, 0.3 / np.sqrt(a), (a, b))).astype(np.float32)
+        arrays[f"params/policy/params/hidden_{i}/kernel"] = (rng.normal(0, gain / np.sqrt(a), (a, b))).astype(np.float32)
         arrays[f"params/policy/params/hidden_{i}/bias"] = np.zeros(b, np.float32)
     network = {"policy_hidden_layer_sizes": list(hidden), "value_hidden_layer_sizes": list(hidden),
                "activation": "swish", "distribution": "tanh_normal", "policy_obs_key": "state",

@@ -22,7 +22,7 @@ def write_still_reference(path, scene, T=90):
         "laplacian_energy": np.zeros(T), "max_penetration": np.zeros(T), "iterations": np.ones(T, np.int64),
         "solve_time": np.zeros(T), "contact_mask": np.zeros((T, K), bool),  # still: nothing held
     })
-    meta.update({"task": "scissors", "hand": "leap", "method": "ik", "object_scale": scene.object_scale,
+    meta.update({"task": scene.task, "hand": scene.hand, "method": "ik", "object_scale": scene.object_scale,
                  "joint_names": list(scene.joint_names), "keypoint_names": [k.human for k in scene.cfg.keypoints],
                  "keypoint_sites": [k.site for k in scene.cfg.keypoints]})
     write_npz(path, "reference", arrays, provenance("test", {}, [], 0), meta)

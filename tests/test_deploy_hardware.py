@@ -1,7 +1,8 @@
 """regrind-deploy's hardware backends against fakes at their SDK call boundary: the ``ur5e`` arm
 (ur-rtde's RTDEControlInterface / RTDEReceiveInterface) with its differential IK checked against
 forward kinematics written here from UR's DH table; the ``wuji`` hand through aiowuji's own
-controller on a fake vendor ``wuji_sdk``."""
+controller on a fake vendor ``wuji_sdk``; the ``replay`` mocap source; and all three in one
+deploy run of a policy."""
 
 import sys
 import types
@@ -504,3 +505,108 @@ def test_replay_mocap_from_a_deploy_log(tmp_path):
     assert robot.config()["mocap"]["mocap"] == "replay"
     with pytest.raises(InputError, match="--mocap-log.*required with --mocap replay"):
         make_hardware_robot(s, "leap", {"mocap": "replay"})
+
+
+# ------------------------------------------------------------------------------------ all together
+
+
+def _pose7(R, p):
+    """(x y z qw qx qy qz) of a rotation matrix and a position."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return [*map(float, p), float(w), float(x), float(y), float(z)]
+
+
+def test_wuji_on_the_ur5e_with_replayed_mocap_in_one_deploy_run(monkeypatch, tmp_path):
+    """One policy episode through run_policy with every part a stand-in at its SDK boundary: the
+    WUJI hand (aiowuji's controller on the fake wuji_sdk), carried by the UR5e (fake RTDE), the
+    object pose replayed from a demo. Checked against references of the test's own: the UR's DH
+    forward kinematics of each tick's commanded and measured arm joints reach that tick's
+    commanded wrist pose; the joints each tick commanded to the hand land in their named hardware
+    slots and read back the next tick; every logged object pose is a demo sample at its own time;
+    every target keeps to the joint and rate limits; the clock starts once the start moves are done."""
+    import types
+
+    from aiowuji import JOINT_LIMITS
+    from aiowuji.sim import mjcf_joints
+    from deploy_helpers import write_pair, write_toy_policy
+
+    from stages.common.artifacts import provenance, read_mcap, read_npz, write_mcap
+    from stages.deploy.deploy import policy_setup, run_policy
+    from stages.deploy.hardware import wrist_mount
+
+    scene, ref = write_pair(tmp_path, T=61, hand="wuji")
+    pol = write_toy_policy(tmp_path / "policy.npz", hand="wuji", nu=26, gain=8.0)  # actions near +-1
+    s = policy_setup(pol, ref, scene)
+    R0, names = wrist_mount(s.m), s.actuator_names[6:]
+    # the lab's calibration, made up so that the first wrist target is the UR at HOME
+    mount = [0.0, 0.0, 0.03, np.cos(0.4), np.sin(0.4), 0.0, 0.0]
+    F_T_P = np.eye(4)
+    F_T_P[:3, :3], F_T_P[:3, 3] = _wrist_coords_pose(np.eye(3), np.r_[mount[:3], 0.8, 0.0, 0.0])
+    W_T_P = np.eye(4)
+    W_T_P[:3, :3], W_T_P[:3, 3] = _wrist_coords_pose(R0, s.io.reference_targets(0)[:6])
+    W_T_B = W_T_P @ np.linalg.inv(F_T_P) @ np.linalg.inv(dh_fk(HOME))
+    base = _pose7(W_T_B[:3, :3], W_T_B[:3, 3])
+    calib = types.SimpleNamespace(base_pose=np.array(base), flange_to_wrist=np.array(mount))
+    ur = FakeUR(HOME + 0.05)
+    install_fake_rtde(monkeypatch, ur)
+    wuji = FakeWujiHand2(np.zeros(20))
+    install_fake_wuji_sdk(monkeypatch, tmp_path, wuji)
+    # the demo the mocap replays: 120 Hz for 4 s, the object sliding and turning
+    t = 2.0 + np.arange(480) / 120
+    obj = read_npz(ref).data["object_pos"][0] + np.c_[0.02 * np.sin(t), 0.01 * (t - 2.0), 0.03 * (t - 2.0)]
+    ang = 0.2 * (t - 2.0)
+    quat = np.c_[np.cos(ang / 2), np.zeros_like(t), np.zeros_like(t), np.sin(ang / 2)]
+    demo = write_mcap(tmp_path / "demo.mcap", "demo", {"/object/pose": {"t": t, "position": obj, "quaternion": quat}},
+                      provenance("test", {}, [], 0), {"rate_hz": 120.0, "source": "synth", "task": "scissors"})
+    hw = {"arm": "ur5e", "ur_host": "10.0.0.2", "ur_base": base, "ur_mount": mount, "mocap": "replay",
+          "mocap_log": demo, "wuji_rate_hz": 200.0, "wuji_start_speed": 4.0, "wuji_realtime_priority": False}
+    log, summary = run_policy(pol, ref, scene, tmp_path / "run.mcap", backend="wuji", hardware=hw)
+
+    art = read_mcap(log, "deploy_log")
+    tick, arm = art.data["/deploy/tick"], art.data["/arm/ur5e"]
+    K = len(tick["t"])
+    assert summary["stop_reason"] == "reference_end" and K == 15 and len(arm["t"]) == K
+    assert set(tick["mode"]) == {"track"} and tick["t"][0] < s.period  # tick 0 due after the start moves
+    cfg = art.meta["backend_config"]
+    assert (cfg["hand"]["hand"], cfg["arm"]["arm"], cfg["mocap"]["mocap"]) == ("wuji", "ur5e", "replay")
+    target = tick["target"]
+    # arm: the DH FK of the joints sent each tick (and read back the next) reaches the wrist target
+    assert sum(c[0] == "servoJ" for c in ur.calls) == K
+    for k in range(K):
+        Rt, pt = _wrist_coords_pose(R0, target[k, :6])
+        R, p = _world_wrist(calib, arm["q_command"][k])
+        assert np.linalg.norm(p - pt) < 1e-5 and rot_err(R, Rt) < 1e-5, k
+        if k + 1 < K:
+            np.testing.assert_allclose(arm["q_measured"][k + 1], arm["q_command"][k], atol=1e-12)
+            np.testing.assert_allclose(tick["q"][k + 1, :6], target[k, :6], atol=1e-5)
+    dq = np.abs(np.diff(np.vstack([arm["q_measured"][:1], arm["q_command"]]), axis=0))
+    assert dq.max() <= np.pi / 30 + 1e-12  # the UR5e's 180 deg/s
+    # hand: each tick's targets, in aiowuji's dense order and its documented ranges, were sent and read back
+    order = mjcf_joints("right")
+    dense = np.zeros((K, 20))
+    dense[:, [order.index(n) for n in names]] = target[:, 6:]
+    dense = np.clip(dense, JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
+    sent = np.array(wuji.commands)
+    assert np.all(sent >= JOINT_LIMITS[:, 0] - 1e-12) and np.all(sent <= JOINT_LIMITS[:, 1] + 1e-12)
+    at = 0
+    for k in range(K - 1):  # in order; the last tick's may not have gone out before stop
+        hits = np.flatnonzero(np.abs(sent[at:] - dense[k]).max(axis=1) < 1e-12)
+        assert len(hits), k
+        at += hits[0]
+        back = np.clip(target[k, 6:], JOINT_LIMITS[[order.index(n) for n in names], 0],
+                       JOINT_LIMITS[[order.index(n) for n in names], 1])
+        np.testing.assert_allclose(tick["q"][k + 1, 6:], back, atol=1e-9)
+    # mocap: each tick's object pose is the demo sample captured at its (own) time, the newest one
+    cap = tick["t"] - tick["object_age"]
+    i = np.rint(cap * 120).astype(int)
+    np.testing.assert_allclose(cap, i / 120, atol=1e-9)
+    np.testing.assert_allclose(tick["object_pos"], obj[i], atol=1e-12)
+    np.testing.assert_allclose(tick["object_quat"], quat[i], atol=1e-12)
+    assert np.all(tick["object_age"] >= 0) and np.all(tick["object_age"] < 1 / 120 + 1e-3)
+    # safety: inside the joint limits, and no joint moves more than its rate limit in a tick
+    lo, hi, step = (np.asarray(art.meta["safety"][k]) for k in ("lo", "hi", "max_step"))
+    assert np.all(target >= lo - 1e-12) and np.all(target <= hi + 1e-12)
+    assert np.all(np.abs(np.diff(target, axis=0)) <= step + 1e-12)
+    assert np.all(np.abs(target[0] - s.io.reference_targets(0)) <= step + 1e-12)

@@ -96,9 +96,12 @@ class Composite:
         self.clock = clock or WallClock()
 
     def start(self, target: np.ndarray) -> None:
-        self.clock.reset()
+        """Move the hand and the arm to ``target``, then start the clock (tick 0 is due when the robot
+        is in its start pose: a start move of seconds would otherwise leave every tick of those
+        seconds overdue, run back to back) and the mocap stream on it."""
         self.hand.start(target[6:])
         self.arm.start(target[:6])
+        self.clock.reset()
         if self.mocap is not None:
             self.mocap.start()
 

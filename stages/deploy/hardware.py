@@ -27,6 +27,8 @@ def make_hardware_robot(s, backend: str, hw: dict[str, Any]):
         kp = s.m.actuator_gainprm[6:, 0].copy()
         kd = -s.m.actuator_biasprm[6:, 2].copy()
         hand = WujiHand(names, clock, kp, kd, serial=hw.get("wuji_serial"), effort_limit=hw.get("wuji_effort_limit", 0.5),
+                        rate_hz=hw.get("wuji_rate_hz", 1000.0), start_speed=hw.get("wuji_start_speed", 1.0),
+                        realtime_priority=bool(hw.get("wuji_realtime_priority", True)),
                         dry_run=bool(hw.get("dry_run", False)))
     else:
         raise InputError(None, "--backend", f"'{backend}' is not available in this build (sim, leap, wuji)")

@@ -26,7 +26,8 @@ the joint limits, and sends it with ``servoJ(q, 0, 0, period, lookahead, gain)``
 acceleration are unused by servoJ; lookahead 0.03-0.2 s, gain 100-2000). ``start`` solves the
 first target fully from the measured joints and moves there with ``moveJ`` at ``start_speed``;
 ``stop`` ends servo mode (``servoStop``), stops the control script and disconnects. A dry run
-connects the receive interface only: nothing moves.
+connects the receive interface only: nothing moves. Each tick's measured and commanded arm
+joints go to the log (``log_rows``: ``/arm/ur5e``).
 """
 
 from __future__ import annotations
@@ -203,6 +204,7 @@ class UR5eArm:
         self.control = self.receive = None
         self.q_cmd = None
         self.last_wrist = None
+        self._measured = None  # (t, q) of the last read, for log_rows
 
     def config(self) -> dict:
         return {"arm": "ur5e", "host": self.host, "rtde_frequency_hz": self.frequency, "dh_a": list(UR5E_DH_A),
@@ -252,7 +254,16 @@ class UR5eArm:
     def read(self) -> tuple[float, np.ndarray]:
         q = self._actual_q()
         t = self.clock.now()
+        self._measured = (t, q)
         return t, self.frames.wrist(self.kin.fk(q), near=self.last_wrist)
+
+    def log_rows(self) -> list[tuple[str, dict]]:
+        """``/arm/ur5e``: the joints read this tick (getActualQ) and the joints commanded (servoJ;
+        a dry run's stay at the start)."""
+        if self._measured is None:
+            return []
+        (t, q), self._measured = self._measured, None
+        return [("/arm/ur5e", {"t": t, "q_measured": q, "q_command": self.q_cmd})]
 
     def joint_targets(self, wrist: np.ndarray) -> np.ndarray:
         """The next arm joint targets for a wrist target (speed- and position-limited)."""
