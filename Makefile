@@ -1,4 +1,4 @@
-# regrind pipeline: `make all TASK=<scissors|screwdriver> HAND=<leap|wuji>` builds runs/<task>-<hand>/.
+# regrind pipeline: `make all TASK=<task> HAND=<hand>` (stages/tasks/<task>.py, assets/hands/<hand>/) builds runs/<task>-<hand>/
 # Each target is an artifact file, so make rebuilds exactly what is out of date.
 TASK ?= scissors
 HAND ?= leap
