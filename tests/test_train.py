@@ -212,3 +212,30 @@ def test_summarize_turns_episode_sums_into_per_step_means():
     ev = summarize({"eval/avg_episode_length": 50.0, "eval/episode_keypoint_error": 0.5,
                     "eval/episode_success_at_end": 0.25})
     assert ev["eval/keypoint_error_m"] == pytest.approx(0.01) and ev["eval/success_rate"] == 0.25 and is_eval_row(ev)
+
+
+def test_initial_actor_zero_mean_and_set_std_through_brax_networks():
+    """The residual's first policy as brax's own networks and distribution read it: zero action
+    means and the configured exploration std on every action, in any state."""
+    from stages.common.policy import _brax_networks, network_meta, params_template
+    from stages.common.ppo_config import default_ppo_config
+    from stages.train.train import initial_actor
+
+    cfg = default_ppo_config("scissors", "leap")
+    cfg.policy_hidden_layer_sizes, cfg.value_hidden_layer_sizes = [8, 8], [8]
+    net = network_meta({"state": (5,), "privileged_state": (7,)}, 3, cfg)
+    norm, policy, value = initial_actor(params_template(net, seed=1), 3, zero_mean=True, std=0.2)
+    nets = _brax_networks(net)
+    obs = {"state": jax.random.normal(jax.random.PRNGKey(0), (16, 5)) * 3.0, "privileged_state": jax.numpy.zeros((16, 7))}
+    params = nets.policy_network.apply(norm, policy, obs)
+    dist = nets.parametric_action_distribution.create_dist(params)
+    np.testing.assert_allclose(np.asarray(dist.loc), 0.0, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(dist.scale), 0.2, rtol=1e-5)
+    with pytest.raises(ValueError, match="init_action_std"):
+        initial_actor(params_template(net, seed=1), 3, std=0.0)
+    from stages.common.errors import InputError
+    from stages.common.ppo_config import check_ppo_config
+
+    cfg.init_action_std = "wide"
+    with pytest.raises(InputError, match="init_action_std"):
+        check_ppo_config(cfg)

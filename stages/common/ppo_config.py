@@ -45,6 +45,10 @@ def default_ppo_config(task: str, hand: str | Path) -> ConfigDict:
         learning_rate_schedule=None, desired_kl=0.01,
         # the actor's last layer starts at zero on the action means: the first policy replays the reference
         zero_init_actor_mean=False,
+        # the actor's initial exploration std (before the tanh) on every action, state-independent at
+        # first; None keeps brax's softplus of the last layer's random outputs (~0.7, i.e. +-0.14 rad
+        # of finger and +-2 cm of wrist noise per policy step at the default residual scales)
+        init_action_std=None,
         # training-episode metrics (success, keypoint error, support level) every N env steps (None: every iteration)
         log_training_metrics=False, training_metrics_steps=None,
     ), type_safe=False)
@@ -61,6 +65,9 @@ def check_ppo_config(c: ConfigDict, source: str = "ppo config") -> None:
     if (c.batch_size * c.num_minibatches) % c.num_envs:
         raise InputError(source, "num_envs", f"is {c.num_envs}; batch_size x num_minibatches = "
                          f"{c.batch_size * c.num_minibatches} must be a multiple of it")
+    std = c.get("init_action_std")
+    if std is not None and not (isinstance(std, (int, float)) and not isinstance(std, bool) and std > 0.001):
+        raise InputError(source, "init_action_std", f"is {std!r}; expected a number > 0.001 (brax's minimum std) or null")
     if c.num_evals < 2 and c.num_timesteps > 0:
         raise InputError(source, "num_evals", f"is {c.num_evals}; expected >= 2 (one before training, one after)")
 

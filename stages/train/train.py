@@ -97,14 +97,25 @@ def _device_count(devices: int | None, num_envs: int) -> int:
     return n
 
 
-def zero_actor_mean(params: tuple, action_size: int) -> tuple:
-    """(normalizer, policy, value) with the policy's last layer zero on the action-mean outputs:
-    the untrained residual is exactly zero (the reference replayed), its exploration noise kept."""
+def initial_actor(params: tuple, action_size: int, zero_mean: bool = True, std: float | None = None,
+                  min_std: float = 0.001) -> tuple:
+    """(normalizer, policy, value) with the policy's last layer set for a residual's start: zero on
+    the action-mean outputs (``zero_mean``: the untrained residual is exactly zero, the reference
+    replayed) and, with ``std``, zero weights and the bias softplus^-1(std - min_std) on the scale
+    outputs (brax's tanh-normal: scale = softplus(x) + min_std), so every action starts with that
+    exploration std in every state."""
     norm, policy, value = params
     layers = policy["params"]
     last = max(layers, key=lambda k: int(k.rsplit("_", 1)[-1]))
     k, b = np.array(layers[last]["kernel"]), np.array(layers[last]["bias"])  # copies
-    k[:, :action_size], b[:action_size] = 0.0, 0.0
+    if zero_mean:
+        k[:, :action_size], b[:action_size] = 0.0, 0.0
+    if std is not None:
+        x = float(std) - min_std
+        if not x > 0:
+            raise ValueError(f"init_action_std is {std}; expected > {min_std}")
+        k[:, action_size:] = 0.0
+        b[action_size:] = x + np.log(-np.expm1(-x))  # softplus^-1(x) = log(exp(x) - 1), stable
     policy = {**policy, "params": {**layers, last: {**layers[last], "kernel": k, "bias": b}}}
     return norm, policy, value
 
@@ -183,8 +194,10 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
         if resume.network != network:
             raise InputError(resume.path, "meta.network", f"is {resume.network}; this run's network is {network}")
         restore = unflatten_params(resume.params, params_template(network), resume.path)
-    elif ppo_cfg.get("zero_init_actor_mean", False):
-        restore = zero_actor_mean(params_template(network, seed), env.action_size)
+    elif ppo_cfg.get("zero_init_actor_mean", False) or ppo_cfg.get("init_action_std") is not None:
+        restore = initial_actor(params_template(network, seed), env.action_size,
+                                zero_mean=bool(ppo_cfg.get("zero_init_actor_mean", False)),
+                                std=ppo_cfg.get("init_action_std"))
     inputs = [reference] + ([scene_xml] if scene_xml else []) + ([resume.path] if resume is not None else [])
     prov = provenance("train", {"env": env_cfg.to_dict(), "ppo": ppo_cfg.to_dict()}, inputs, seed)
 
