@@ -27,7 +27,6 @@ import hashlib
 import io
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -169,11 +168,18 @@ def atomic_path(path: str | Path, force: bool = False, kind: str | None = None) 
     path = Path(path)
     check_output(path, force, kind=kind)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp_path: Path | None = Path(tmp)
-    group = _GROUPS[-1] if _GROUPS else None
+    # the name is known before the file exists, so a Ctrl-C at any point after it is created finds
+    # it in the `finally` (tempfile.mkstemp creates the file before its caller learns the name)
+    tmp_path: Path | None = None
     try:
+        while True:  # a new empty file .<name>.<pid>.<random>.tmp, created exclusively
+            tmp_path = path.parent / f"{temp_prefix(path)}{os.urandom(6).hex()}.tmp"
+            try:
+                os.close(os.open(tmp_path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+                break
+            except FileExistsError:  # (another's file: never ours to remove)
+                tmp_path = None
+        group = _GROUPS[-1] if _GROUPS else None
         yield tmp_path
         if tmp_path.exists():
             _umask_mode(tmp_path)
@@ -457,7 +463,7 @@ def _remove_stale_probes(folder: Path) -> None:
 
 
 def _umask_mode(path: Path) -> None:
-    """Give a temporary file (mkstemp: 0600) the mode a new file gets here (0666 less the umask)."""
+    """Give a temporary file (created 0600) the mode a new file gets here (0666 less the umask)."""
     mask = os.umask(0)
     os.umask(mask)
     os.chmod(path, 0o666 & ~mask)
