@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from stages.common.artifacts import atomic_path, check_output, provenance, write_npz
+from stages.common.artifacts import atomic_path, check_output, provenance, write_npz, written_together
 from stages.common.errors import InputError
 from stages.common.policy import (
     PolicyBundle,
@@ -280,10 +280,11 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
     final = _bundle_meta(task, hand, network, env_cfg, ppo_cfg, state["steps"], complete, state["last"], reference,
                          scene_xml, state["support"], links + [this_link(state["steps"])])
     if writer:  # with several processes (hosts), process 0 writes the outputs
-        write_npz(policy_path, "policy", flatten_params(params), prov, final, force=True)
-        with atomic_path(metrics_path, force=True) as tmp:
-            tmp.write_text(metrics_tmp.read_text())
-        plot_history(history, out_dir / "training.png", train_history)
+        with written_together():  # the policy, its metrics and plot: all previous or all new
+            write_npz(policy_path, "policy", flatten_params(params), prov, final, force=True)
+            with atomic_path(metrics_path, force=True) as tmp:
+                tmp.write_text(metrics_tmp.read_text())
+            plot_history(history, out_dir / "training.png", train_history)
     metrics_tmp.unlink()
     return TrainResult(policy_path, metrics_path, state["steps"], history, params, complete)
 
