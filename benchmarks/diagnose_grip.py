@@ -18,7 +18,8 @@ fixed posture change that lifts the object?
 Reported per replay: the object's height gain over its rest height at its best, the frame at which
 its position error first exceeds 3 cm (against the pickup frame), the error at pickup + 0.5 s,
 the hand-object and object-table normal forces just before the pickup, and the finger servos'
-largest force. Writes ``benchmarks/results/diagnose_grip.json``.
+largest force. Writes ``benchmarks/results/diagnose_grip.json`` (``--out`` elsewhere).
+``--finger-kp-scale K`` multiplies the finger servos' kp and kd by K (force limits as they are).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ WRIST = 6  # the floating wrist's actuators come first
 class Replay:
     """One scene and reference, replayed through the position servos."""
 
-    def __init__(self, run: Path):
+    def __init__(self, run: Path, finger_kp_scale: float = 1.0):
         with np.load(run / "reference.npz") as z:
             self.arrays = {k: z[k] for k in z.files}
         self.meta = json.loads(str(self.arrays.pop("__header__")))["meta"]
@@ -61,6 +62,10 @@ class Replay:
         self.site_geoms = [[g for g in range(m.ngeom) if m.geom_bodyid[g] == m.site_bodyid[s] and collides(g)]
                            for s in self.sites]
         self.mask = self.arrays["contact_mask"]
+        # the finger servos' kp and kd times finger_kp_scale (gainprm[0] = kp, biasprm[1] = -kp,
+        # biasprm[2] = -kd), force limits unchanged: how a stiffer servo than the scene's would grip
+        for prm, col in ((m.actuator_gainprm, 0), (m.actuator_biasprm, 1), (m.actuator_biasprm, 2)):
+            prm[WRIST:, col] *= finger_kp_scale
 
     # ---------------------------------------------------------------- squeeze targets
     def squeeze_offsets(self, depth: float) -> np.ndarray:
@@ -190,14 +195,18 @@ def main() -> None:
     ap.add_argument("--horizon", type=int, default=200, help="frames after the pickup the search scores")
     ap.add_argument("--finger-bound", type=float, default=0.3, help="search bound on finger offsets [rad]")
     ap.add_argument("--wrist-bound", type=float, default=0.04, help="search bound on the wrist offset [m]")
+    ap.add_argument("--finger-kp-scale", type=float, default=1.0,
+                    help="finger servos' kp and kd times this (force limits unchanged)")
     ap.add_argument("--out", type=Path, default=RESULTS / "diagnose_grip.json")
     args = ap.parse_args()
     doc = {"benchmark": "open-loop grip replays in plain MuJoCo (float64), reference PD targets + squeeze",
            "machine": platform.machine(), "mujoco": mujoco.__version__, "pairs": {}}
+    if args.finger_kp_scale != 1.0:
+        doc["finger_kp_scale"] = args.finger_kp_scale
     print(f"{'pair':18s} {'squeeze':>8s} {'lead':>5s} {'gain mm':>8s} {'>3cm at':>8s} {'pickup':>7s} "
           f"{'err +0.5s mm':>12s}  forces before pickup [N]")
     for run in args.runs:
-        r = Replay(run)
+        r = Replay(run, args.finger_kp_scale)
         rows = []
         for depth in args.depths:
             for lead in sorted({0, args.wrist_lead}):
