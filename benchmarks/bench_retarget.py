@@ -50,12 +50,11 @@ def slice_demo(demo, t0: float, t1: float):
 def bench_pair(task: str, hand: str, demo, seconds: float, qp_solver: str = "osqp", methods=None, **cfg_kw) -> dict:
     from stages.common.models.scene import build_scene
     from stages.retarget.model import SceneModel
-    from stages.retarget.pipeline import prepare_inputs, run_method
-    from stages.retarget.solver import RetargetConfig
+    from stages.retarget.pipeline import prepare_inputs, retarget_config, run_method
 
     scene = build_scene(task, hand)
     model = SceneModel.from_scene(scene)
-    cfg = RetargetConfig(qp_solver=qp_solver, **cfg_kw)
+    cfg = retarget_config(task, scene.cfg, qp_solver=qp_solver, **cfg_kw)  # the task's defaults, as `make all` uses
     inp = prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, cfg.rate_hz)
     rows = {}
     methods = methods or (("interaction-mesh", "ik", "ik-project") if qp_solver == "osqp" else ("interaction-mesh",))

@@ -115,17 +115,23 @@ def test_laplacian_residual_jacobian_matches_finite_differences(skeleton):
     mesh = InteractionMesh(box_keypoints(), kp[0])
     task = LaplacianTask(mesh, rng.uniform(0.5, 2.0, len(mesh.source)))
 
-    def lin(qq):
-        sm.forward(qq)
-        return Linearization(qq, sm.keypoints(), sm.keypoint_jacobians())
+    check_task_jacobian(sm, task, q0)
 
-    J = task.jacobian(lin(q0))
-    eps = 1e-6
+
+def keypoint_linearization(sm: SceneModel, q: np.ndarray) -> Linearization:
+    sm.forward(q)
+    return Linearization(q, sm.keypoints(), sm.keypoint_jacobians())
+
+
+def check_task_jacobian(sm: SceneModel, task, q0: np.ndarray, eps: float = 1e-6) -> None:
+    """A keypoint task's Jacobian at q0 against central finite differences of its residual."""
+    J = task.jacobian(keypoint_linearization(sm, q0))
     Jfd = np.zeros_like(J)
     for k in range(sm.n):
         dq = np.zeros(sm.n)
         dq[k] = eps
-        Jfd[:, k] = (task.residual(lin(q0 + dq)) - task.residual(lin(q0 - dq))) / (2 * eps)
+        Jfd[:, k] = (task.residual(keypoint_linearization(sm, q0 + dq))
+                     - task.residual(keypoint_linearization(sm, q0 - dq))) / (2 * eps)
     assert np.abs(J - Jfd).max() < 1e-6 * max(1.0, np.abs(Jfd).max())
 
 
@@ -405,6 +411,7 @@ def test_cli_bad_arguments_one_line_before_any_work(tmp_path):
     cases = [([str(tmp_path / "nope.mcap")], "does not exist"),
              ([str(tmp_path / "dir.mcap")], "is a folder"),
              ([str(demo), "--frames", "0"], "field '--frames': must be >= 1"),
+             ([str(demo), "--depth-weight", "-1"], "field '--depth-weight': must be >= 0"),
              ([str(demo), "--scene", str(tmp_path / "none.xml")], "field '--scene'"),
              ([str(demo), "--scene", str(tmp_path / "bad.xml"), "--frames", "2"], "does not load in MuJoCo")]
     for extra, match in cases:

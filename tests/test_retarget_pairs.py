@@ -16,9 +16,17 @@ from stages.common.artifacts import provenance, read_npz
 from stages.common.demo import Demo, write_demo
 from stages.common.keypoints import wrist_frame
 from stages.common.models.scene import build_scene
+from stages.retarget.anchors import finger_ends
 from stages.retarget.metrics import reference_metrics
 from stages.retarget.model import SceneModel
-from stages.retarget.pipeline import detect_phases, prepare_inputs, reference_arrays, reference_meta, run_method
+from stages.retarget.pipeline import (
+    detect_phases,
+    prepare_inputs,
+    reference_arrays,
+    reference_meta,
+    retarget_config,
+    run_method,
+)
 from stages.retarget.solver import RetargetConfig
 
 PAIRS = pairs.pairs()
@@ -59,18 +67,21 @@ def test_interaction_mesh_on_synthetic_demo(motions, task, hand):
         warnings.simplefilter("ignore")
         scene = build_scene(task, hand)
     model = SceneModel.from_scene(scene)
-    cfg = RetargetConfig()
+    cfg = retarget_config(task, scene.cfg)  # the pair's settings (hand.yaml retarget.<task>), as `make all`
     inp = prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, cfg.rate_hz)
     assert len(inp.t) == int(SLICE_S * 120) + 1
     pickup, use = detect_phases(task, inp.t, inp.object_qpos[:, :3], inp.object_qpos[:, 3:7], inp.object_joint)
     rows = {}
-    for method in ("interaction-mesh", "ik", "ik-project"):
-        res = run_method(method, model, scene.cfg, inp, cfg)
+    for method in ("interaction-mesh", "no-depth", "ik", "ik-project"):
+        res = run_method("interaction-mesh" if method == "no-depth" else method, model, scene.cfg, inp,
+                         replace(cfg, depth_weight=0.0) if method == "no-depth" else cfg)
         arrays = reference_arrays(res, inp, model, scene.cfg)
         meta = reference_meta(task, scene.cfg, method, inp, model, res, cfg, pickup, use)
         rows[method] = reference_metrics(arrays, meta)
         if method == "interaction-mesh":
             im_arrays = arrays
+        if method in ("interaction-mesh", "no-depth"):
+            rows[method]["tip_depth_deficit_mm"] = depth_deficit(res, inp, scene.cfg)
     im, ik = rows["interaction-mesh"], rows["ik"]
     print(f"{task}/{hand}: " + "; ".join(f"{k}: pen max {r['penetration_max_mm']:.2f} mm, energy "
                                          f"{r['laplacian_energy_mean']:.3e}" for k, r in rows.items())
@@ -86,14 +97,28 @@ def test_interaction_mesh_on_synthetic_demo(motions, task, hand):
     assert im["contact_distance_median_mm"] <= 3.0
     assert np.all(cd >= -2e-3)
     assert im["penetration_max_mm"] <= 2.0
-    assert im["laplacian_energy_mean"] < ik["laplacian_energy_mean"]
+    # the method's own objective: lower Laplacian energy than per-keypoint IK. With the fingertip
+    # depth term (default) the contacting tips leave the human tip keypoints on purpose (towards the
+    # human finger's end), which costs energy: measured 1.1x (WUJI screwdriver) to 12x (Allegro
+    # screwdriver) the IK's, 1.7x LEAP scissors; printed above
+    assert rows["no-depth"]["laplacian_energy_mean"] < ik["laplacian_energy_mean"]
+    if cfg.depth_weight > 0:
+        # the contacting fingertips reach as deep along the human distal bone as the human finger's
+        # end (the ground truth: the synthetic finger's end, tip keypoint + its radius); measured median
+        # 0.2-0.6 mm with the term (p90 0.3-1.3 mm), 7-30 mm short without it (WUJI 1x, LEAP 2x)
+        med, p90 = rows["interaction-mesh"]["tip_depth_deficit_mm"]
+        assert med <= 2.0 and p90 <= 4.0
+        assert rows["no-depth"]["tip_depth_deficit_mm"][0] >= 5.0
     assert im["joint_limit_violation_max"] <= 1e-9
     assert im["velocity_violation_frames"] == 0
     assert im["flagged_frames"] == 0
     # smooth: no frame-to-frame chatter. Measured 0.53-1.43x on AVX-512 and AVX2 OpenBLAS kernels
     # (OPENBLAS_CORETYPE=SkylakeX|Haswell); with each frame's own Delaunay graph (topology_window=1)
     # LEAP scissors was 2.44x on AVX2 (an edge at the ring fingertip flickering: tests/test_retarget_mesh.py)
-    assert im["jerk_rms"] < 2.0 * ik["jerk_rms"]
+    assert rows["no-depth"]["jerk_rms"] < 2.0 * ik["jerk_rms"]
+    # the depth term pulls against the mesh and the rings' walls: more jerk (measured 2.4-10x the
+    # no-depth run on the scissors slices, Allegro's the most), no chatter beyond that
+    assert im["jerk_rms"] < 12.0 * rows["no-depth"]["jerk_rms"]
     # no jolt where a contact starts or ends: the palm moves about as fast as the human hand does
     # (contacts approached ahead of the onset and released over many frames; before, LEAP scissors'
     # palm jumped at 13 rad/s and 2 m/s at the onsets while the human hand turned at < 1 rad/s)
@@ -106,6 +131,21 @@ def test_interaction_mesh_on_synthetic_demo(motions, task, hand):
     assert palm_v.max() <= 2.0 * human_v.max() + 0.1
     for r in rows.values():  # the baselines' penetration is reported beside it
         assert np.isfinite(r["penetration_max_mm"])
+
+
+def depth_deficit(res, inp, hand) -> tuple[float, float]:
+    """Median and 90th percentile [mm] of how far short of the human finger's end (along the distal
+    bone) the contacting robot fingertip sites stop, once the depth term has ramped in (a contact
+    held from the slice's first frame is approached over contact_lead + contact_ramp frames)."""
+    from stages.retarget.anchors import ends_beyond
+
+    cfg = RetargetConfig()
+    ends, u, tips = finger_ends(inp.keypoint_names, inp.human_keypoints, inp.human_keypoints21,
+                                ends_beyond(hand, cfg.human_finger_radius * inp.scale))
+    mask = res.contact_mask & tips[None]
+    mask[:cfg.contact_lead + cfg.contact_ramp + 1] = False
+    d = np.einsum("tki,tki->tk", u, ends - res.robot_keypoints)[mask]
+    return tuple(float(x) for x in np.percentile(d, [50, 90]) * 1000)
 
 
 @pytest.mark.slow

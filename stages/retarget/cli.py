@@ -41,21 +41,22 @@ def load_scene_model(task: str, hand_name: str, scene_path: str | None):
 
 
 def retarget_demo(demo_path: str, task: str, hand_name: str, method: str, frames: int | None = None,
-                  scene_path: str | None = None, cfg=None, show_progress: bool | None = None):
-    """Load, retarget and return (arrays, meta, result, config dict)."""
+                  scene_path: str | None = None, cfg=None, show_progress: bool | None = None,
+                  overrides: dict | None = None):
+    """Load, retarget and return (arrays, meta, result, config dict). ``cfg`` None: the pair's
+    settings (`pipeline.retarget_config`) with ``overrides`` (a command's options)."""
     from dataclasses import asdict
 
     from stages.common.demo import read_demo
 
-    from .pipeline import detect_phases, prepare_inputs, reference_arrays, reference_meta, run_method
-    from .solver import RetargetConfig
+    from .pipeline import detect_phases, prepare_inputs, reference_arrays, reference_meta, retarget_config, run_method
 
-    cfg = cfg or RetargetConfig()
     demo = read_demo(demo_path)
     if demo.task is not None and demo.task != task:
         raise InputError(demo_path, "meta.task", f"the demo is a {demo.task!r} demo, not {task!r}")
     check_hand_near_object(demo, demo_path)
     model, hand, obj, sha = load_scene_model(task, hand_name, scene_path)
+    cfg = cfg or retarget_config(task, hand, **(overrides or {}))
     inp = prepare_inputs(demo, obj, hand, obj.scale, cfg.rate_hz, frames, source=demo_path)
     prog = None if show_progress is False else (lambda it: progress(it, total=len(inp.t), desc=f"retarget {method}"))
     res = run_method(method, model, hand, inp, cfg, progress=prog)
@@ -110,9 +111,12 @@ def main():
 @click.option("--strict", is_flag=True, help="Exit 1 when any frame is flagged.")
 @click.option("--qp-solver", type=click.Choice(["osqp", "daqp"]), default="osqp", show_default=True,
               help="qpsolvers backend of the SQP's QPs (daqp: dense active set, faster on small QPs).")
+@click.option("--depth-weight", type=float, default=None,
+              help="Weight of the fingertip depth term [cost/m^2] (0: off; default: the hand.yaml's "
+                   "retarget.<task>.depth_weight, else 0).")
 @force_option
 @run_cli
-def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_solver, force):
+def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_solver, depth_weight, force):
     """Retarget DEMO (a demo MCAP with /hand/keypoints, e.g. from regrind-triangulate) into a
     reference NPZ (schema `reference`): the demo resampled to the reference rate (120 Hz) and scaled by the hand's
     object_scale, scene qpos per frame (wrist xyz [m] and rotations [rad], hand joints [rad],
@@ -120,15 +124,15 @@ def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_s
     bar shows on a terminal; exits 2 on bad input. Reruns give the same arrays except solve_time [s]."""
     from stages.common.artifacts import check_output
 
-    from .solver import RetargetConfig
-
     check_output(out, force, ".npz", inputs=[demo] + ([scene_path] if scene_path else []), kind=KIND)
     if frames is not None and frames < 1:
         raise InputError(None, "--frames", f"must be >= 1, got {frames}")
+    if depth_weight is not None and not depth_weight >= 0:
+        raise InputError(None, "--depth-weight", f"must be >= 0, got {depth_weight}")
     if scene_path is not None and not Path(scene_path).is_file():
         raise InputError(scene_path, "--scene", "does not exist or is not a file (a scene MJCF .xml)")
     arrays, meta, res, cfgd = retarget_demo(demo, task, hand_name, method, frames, scene_path,
-                                            cfg=RetargetConfig(qp_solver=qp_solver))
+                                            overrides={"qp_solver": qp_solver, "depth_weight": depth_weight})
     config = {"task": task, "hand": hand_name, "method": method, "frames": frames, **cfgd}
     inputs = [demo] + ([scene_path] if scene_path else [])
     write_npz(out, KIND, arrays, provenance("retarget", config, inputs), meta, force=force)

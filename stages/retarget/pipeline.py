@@ -78,6 +78,23 @@ def prepare_inputs(demo: Demo, obj, hand, scale: float, rate_hz: float = REFEREN
                           keypoint_names=names)
 
 
+def retarget_config(task: str, hand=None, **overrides) -> RetargetConfig:
+    """The RetargetConfig a pair's reference is made with: the defaults, then the hand config's
+    settings for ``task`` (hand.yaml ``retarget.<task>``, e.g. LEAP's fingertip depth term for the
+    scissors), then ``overrides`` (a command's options; None values are left out)."""
+    from dataclasses import fields
+
+    known = {f.name: f.type for f in fields(RetargetConfig)}
+    pair = dict((getattr(hand, "retarget", None) or {}).get(task, {}))
+    for k, v in pair.items():
+        if k not in known:
+            raise InputError(getattr(hand, "path", None), f"retarget.{task}.{k}",
+                             f"is not a retargeting setting; expected one of {', '.join(sorted(known))}")
+        if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+            raise InputError(getattr(hand, "path", None), f"retarget.{task}.{k}", f"expected a number or name, got {v!r}")
+    return RetargetConfig(**{**pair, **{k: v for k, v in overrides.items() if v is not None}})
+
+
 def run_method(method: str, model: SceneModel, hand, inp: RetargetInputs, cfg: RetargetConfig | None = None,
                progress=None) -> RetargetResult:
     cfg = cfg or RetargetConfig()

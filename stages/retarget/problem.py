@@ -75,6 +75,23 @@ class KeypointTask:
         return (self.sqrt_w[:, None, None] * lin.keypoint_jac).reshape(-1, lin.keypoint_jac.shape[-1])
 
 
+class DepthTask:
+    """sum_k w_k (u_k . (p_k(q) - target_k))^2: each keypoint as far along its unit direction u_k as
+    its target, free across it (a fingertip reaching as deep as the human finger's end, placed
+    sideways by the rest of the cost)."""
+
+    def __init__(self, targets: np.ndarray, directions: np.ndarray, weights: np.ndarray):
+        self.targets = np.asarray(targets, float)
+        self.u = np.asarray(directions, float)
+        self.sqrt_w = np.sqrt(np.asarray(weights, float))
+
+    def residual(self, lin: Linearization) -> np.ndarray:
+        return self.sqrt_w * np.einsum("ki,ki->k", self.u, lin.keypoints - self.targets)
+
+    def jacobian(self, lin: Linearization) -> np.ndarray:
+        return self.sqrt_w[:, None] * np.einsum("ki,kin->kn", self.u, lin.keypoint_jac)
+
+
 class SmoothnessTask:
     """lambda ||q - q_ref||^2 (q_ref = the previous frame's solution)."""
 

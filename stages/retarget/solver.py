@@ -15,6 +15,7 @@ from .mesh import InteractionMesh
 from .model import SceneModel
 from .problem import (
     ContactTask,
+    DepthTask,
     JointLimit,
     KeypointTask,
     LaplacianTask,
@@ -75,6 +76,11 @@ class RetargetConfig:
     contact_keypoints: tuple[str, ...] | None = None  # human keypoints eligible (None: every finger keypoint)
     contact_margin: float = 0.05         # robot pairs of a contacting keypoint's geoms computed within this [m]
     approach_search: float = 0.3         # how far a finger's distance is looked for when its approach starts [m]
+    depth_weight: float = 0.0            # a contacting fingertip site as deep along the human distal bone as
+                                         # the human finger's end (anchors.py) [cost/m^2], on the contact
+                                         # schedule; 0: off (a task turns it on: Task.retarget)
+    depth_smooth: float = 8.0            # the anchors smoothed in their object part's frame (Gaussian sigma
+                                         # [frames]): the demo's keypoint noise, not the object's motion
     qp_solver: str = "osqp"              # qpsolvers backend ("daqp": dense active set, faster here)
 
 
@@ -284,13 +290,14 @@ class InteractionMeshRetargeter:
     def solve_frame(self, object_points: np.ndarray, human_points: np.ndarray, q_init: np.ndarray,
                     q_prev: np.ndarray | None, max_iter: int, contact_groups: list | None = None,
                     contact_scale: np.ndarray | None = None, mesh_weights: np.ndarray | None = None,
-                    contact_targets: np.ndarray | None = None, contact_caps: np.ndarray | None = None) -> FrameResult:
+                    contact_targets: np.ndarray | None = None, contact_caps: np.ndarray | None = None,
+                    depth: DepthTask | None = None) -> FrameResult:
         """``contact_groups``: per keypoint its robot hand-geom indices when the keypoint is in
         contact this frame, else None (no contact term when None or all None); ``contact_scale``
         (K,) multiplies each keypoint's contact weight; ``contact_targets`` (K,) the distance asked of
         each (None: ``cfg.contact_target``; the onset ramp) and ``contact_caps`` (K,) the distance
         beyond which each term is flat (None: ``cfg.contact_margin``); ``mesh_weights`` (N, N) the mesh's edge
-        weights (None: this frame's Delaunay graph)."""
+        weights (None: this frame's Delaunay graph); ``depth`` the fingertip depth term (None: none)."""
         cfg, model = self.cfg, self.model
         t_start = time.perf_counter()
         t0 = time.perf_counter()
@@ -314,6 +321,8 @@ class InteractionMeshRetargeter:
             target = cfg.contact_target if contact_targets is None else np.asarray(contact_targets)[inc]
             contact = ContactTask([contact_groups[i] for i in inc], wk, target, caps, cfg.contact_softmin)
             tasks.append(contact)
+        if depth is not None:
+            tasks.append(depth)
         boxes = [self.joint_limit, TrustRegion(self.radius)]
         if q_prev is not None:
             boxes.append(VelocityLimit(q_prev, self.vmax, self.dt))
@@ -407,6 +416,7 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
     ``object_keypoints`` (T, 50, 3), ``human_keypoints`` (T, K, 3) in keypoint-map order, and
     ``human_keypoints21`` (T, 21, 3) (for the first frame's wrist frame); all already scaled by
     the object scale ``scale`` (which scales the human finger radius and the contact thresholds)."""
+    from .anchors import depth_anchors, ends_beyond
     from .contact import approach_progress, contact_flags, contact_groups, human_gaps, release_weights
     from .mesh import smoothed_adjacency
 
@@ -440,6 +450,22 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
     release = release_weights(cmask, cfg.contact_release) if cfg.contact else np.zeros((T, K))
     active = (progress_k > 0) | (release > 0)
     scale_k = np.where(progress_k > 0, 1.0, release)
+    # fingertip depth (anchors.py): each contacting tip as deep along the human distal bone as the
+    # human finger's end, on the contact schedule; approached as the contact is, from where the tip
+    # was when the window opened
+    anchors, anchor_dirs, tips = depth_anchors(model, human_keypoints, human_keypoints21, object_qpos, object_joint,
+                                               ends_beyond(hand, cfg.human_finger_radius * scale), cfg.depth_smooth,
+                                               active)
+    depth_w = cfg.depth_weight * np.where(active & tips[None], scale_k, 0.0)
+    # a contact held from the first frame has no onset to approach, but its anchor is approached all
+    # the same, from the first frame's solution (else the palm jumped at 11 rad/s over the first
+    # frames to reach it: WUJI's scissors slice)
+    held = active[0] & (progress_k[0] >= 1.0)
+    depth_progress = progress_k.copy()
+    ramp = np.arange(1, T) / float(cfg.contact_lead + cfg.contact_ramp)
+    depth_progress[1:, held] = np.minimum(progress_k[1:, held], (np.minimum(ramp, 1.0) ** 2 * (3 - 2 * np.minimum(ramp, 1.0)))[:, None])
+    depth_w[0, held] = 0.0
+    anchor_from = np.zeros((K, 3))
     start_gap = np.full(K, np.nan)
     has_geoms = np.array([len(g) > 0 for g in groups])
     frames = range(T) if progress is None else progress(range(T))
@@ -452,7 +478,15 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
         opens = active[t] & (progress_k[t] < 1.0) & (~active[t - 1] if t else False) & has_geoms
         if q_prev is not None and opens.any():
             start_gap[opens] = solver.contact_distances(q_prev, [groups[k] for k in np.nonzero(opens)[0]])
+            anchor_from[opens] = kps[-1][opens] - anchors[t, opens]
+        if t == 1:
+            anchor_from[held] = kps[-1][held] - anchors[t, held]
         start_gap[~active[t] | (progress_k[t] >= 1.0)] = np.nan
+        anchor_from[~active[t] | (depth_progress[t] >= 1.0)] = 0.0
+        depth = None
+        if depth_w[t].any():
+            depth = DepthTask(anchors[t] + (1.0 - np.minimum(depth_progress[t], 1.0))[:, None] * anchor_from,
+                              anchor_dirs[t], depth_w[t])
         targets = np.where(np.isnan(start_gap), cfg.contact_target,
                            cfg.contact_target + (start_gap - cfg.contact_target) * (1.0 - progress_k[t]))
         # while approaching, the term reaches out to where the finger started (else a finger beyond
@@ -463,10 +497,10 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
         if q_prev is None:
             q_init = initial_guess(model, hand, human_keypoints21[0])
             r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_init, None, cfg.first_iterations,
-                                   term, scale_k[t], mesh_weights[t], targets, caps)
+                                   term, scale_k[t], mesh_weights[t], targets, caps, depth)
         else:
             r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_prev, q_prev, cfg.iterations,
-                                   term, scale_k[t], mesh_weights[t], targets, caps)
+                                   term, scale_k[t], mesh_weights[t], targets, caps, depth)
         out.append(r)
         q_prev = r.q
         model.forward(r.q)

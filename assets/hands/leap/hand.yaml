@@ -80,6 +80,11 @@ object_scale: {scissors: 2.0, screwdriver: 1.5}
 # (0.105 kg). Steel and plastic at 2x would weigh 0.61 kg. The env's mass randomisation (x0.8-1.2)
 # covers the fill's uncertainty.
 object_density: {scissors: 620.0, screwdriver: 434.0}
+# retargeting for one pair (stages.retarget.solver.RetargetConfig fields): at 2x the scissors' thumb
+# and middle reach through the rings, and LEAP's tip sites (at the fingers' ends) stopped a scaled
+# finger radius (16 mm) short, on the rings' top faces, where nothing lifts them; the fingertip depth
+# term takes them as deep as the human fingers' ends (README "Retargeting", "Fingertip depth")
+retarget: {scissors: {depth_weight: 300.0}}
 
 # Tracking-env defaults of this hand (keys of stages/env/config.py default_config, checked there;
 # a pair's training recipe is stages/env/configs/<task>-leap.yaml, applied after these).

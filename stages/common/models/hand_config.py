@@ -29,6 +29,12 @@ for a name that is not in the model, the valid choices. Fields (see README "Robo
                      (`hand_env` reads it without the model, as the env does)
     urdf_check       {joints: {<joint>: <URDF joint>}, tips: {<site>: {link, pos}}}: how
                      `stages.common.models.urdf_check` compares the model with the vendor's URDF
+    tip_sites        `end` (default: the fingertip keypoint sites are at the fingers' ends) or `pad`
+                     (at the centre of the fingertip's pad, as the human tip keypoints are): how far
+                     the retargeter's fingertip depth term reaches past the human tip keypoint
+    retarget         {<task>: {<RetargetConfig field>: value}}: one pair's retargeting settings
+                     (`stages.retarget.pipeline.retarget_config` checks the fields), e.g. the
+                     fingertip depth term for a hand whose fingers reach through the scaled rings
 """
 
 from __future__ import annotations
@@ -48,7 +54,8 @@ from stages.common.yaml_file import read_yaml_mapping
 HANDS_DIR = pairs.HANDS_DIR
 REQUIRED = ("name", "mjcf", "palm_body", "joints", "actuators", "default_pose", "keypoints",
             "fingertip_sites", "collision_exclude", "wrist_to_palm", "object_scale")
-OPTIONAL = ("sites", "collision", "object_density", "env", "urdf_check")
+OPTIONAL = ("sites", "collision", "object_density", "env", "urdf_check", "tip_sites", "retarget")
+TIP_SITES = ("end", "pad")
 FINGERTIPS_REQUIRED = ("thumb", "index", "middle", "ring")
 FINGERTIPS_ALLOWED = FINGERTIPS_REQUIRED + ("little",)
 TASKS = pairs.tasks()  # every hand gives each task an object scale
@@ -101,6 +108,8 @@ class HandConfig:
     collision: Path | None = None
     joint_ranges: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (J, 2) from the model
     env: dict = field(default_factory=dict)  # the `env` section (hand-level overrides, `tasks`)
+    tip_sites: str = "end"  # the tip keypoint sites: at the fingers' ends, or their pads' centres ("pad")
+    retarget: dict = field(default_factory=dict)  # {task: {RetargetConfig field: value}}
 
     @property
     def num_joints(self) -> int:
@@ -370,11 +379,19 @@ def load_hand_config(name_or_path: str | Path) -> HandConfig:
         raise InputError(path, "object_density", f"expected a mapping from some of {list(TASKS)} to kg/m^3, got {dens!r}")
     object_density = {t: _num(v, path, f"object_density.{t}", lo=50.0) for t, v in dens.items()}
     env = _env_section(raw, path)
+    tip_sites = raw.get("tip_sites", "end")
+    if tip_sites not in TIP_SITES:
+        raise InputError(path, "tip_sites", f"expected one of {', '.join(TIP_SITES)}, got {tip_sites!r}")
+    retarget = raw.get("retarget") or {}
+    if not isinstance(retarget, dict) or not set(retarget) <= set(TASKS) \
+            or not all(isinstance(v, dict) for v in retarget.values()):
+        raise InputError(path, "retarget", f"expected a mapping from some of {list(TASKS)} to settings, got {retarget!r}")
 
     return HandConfig(
         name=name, path=path.resolve(), mjcf=model_path, palm_body=palm, joints=tuple(joints),
         actuators=tuple(actuators), default_pose=pose, keypoints=tuple(keypoints),
         fingertip_sites=dict(tips), collision_exclude=tuple(exclude), wrist_to_palm_pos=pos,
         wrist_to_palm_quat=quat / np.linalg.norm(quat), object_scale=object_scale, sites=tuple(sites),
-        collision=collision, joint_ranges=ranges, object_density=object_density, env=env,
+        collision=collision, joint_ranges=ranges, object_density=object_density, env=env, tip_sites=tip_sites,
+        retarget={t: dict(v) for t, v in retarget.items()},
     )

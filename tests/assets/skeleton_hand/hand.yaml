@@ -74,6 +74,8 @@ keypoints:
   - {human: little_dip, site: little_dip, weight: 1.0}
   - {human: little_tip, site: little_tip, weight: 1.0}
 fingertip_sites: {thumb: thumb_tip, index: index_tip, middle: middle_tip, ring: ring_tip, little: little_tip}
+# its tip sites are the human tip keypoints themselves: the centres of the fingertip pads
+tip_sites: pad
 collision_exclude: []
 wrist_to_palm: {pos: [0.0, 0.0, 0.0], quat: [1.0, 0.0, 0.0, 0.0]}
 object_scale: {scissors: 1.0, screwdriver: 1.0}
