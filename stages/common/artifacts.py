@@ -577,7 +577,8 @@ def write_npz(path: str | Path, kind: str, arrays: Mapping[str, Any], prov: dict
     _validate_npz(str(path), schemas.load(kind), header, arrays)
     with atomic_path(path, force, kind) as tmp:
         # zipfile with fixed timestamps, so the same arrays give the same bytes (np.savez stamps now)
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        zf = zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED)
+        try:
             for name, arr in [(HEADER_KEY, np.array(json.dumps(header, sort_keys=True)))] + sorted(arrays.items()):
                 buf = io.BytesIO()
                 # (np.ascontiguousarray would turn 0-d arrays such as the header into shape (1,))
@@ -586,6 +587,13 @@ def write_npz(path: str | Path, kind: str, arrays: Mapping[str, Any], prov: dict
                 info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
                 info.compress_type = zipfile.ZIP_DEFLATED
                 zf.writestr(info, buf.getvalue())
+        except BaseException:
+            # a Ctrl-C inside writestr can leave its member open, and closing then raises a
+            # ValueError in place of the KeyboardInterrupt (the temporary file goes either way)
+            with contextlib.suppress(ValueError):
+                zf.close()
+            raise
+        zf.close()
     return Path(path)
 
 
