@@ -78,15 +78,52 @@ TRAIN_FINAL_WRITES = "import sys; from interrupt_helpers import train_final_writ
 FIRST_ROW = '{"env_steps": 0, "eval/avg_episode_length": 15.0, "eval/episode_reward": 5.0, "walltime_s": 1.0}\n'
 
 
+def toy_train_state(arrays, env_steps):
+    """(training state, env state, logger state) as `stages.train.ppo.train` hands them to its
+    checkpoint callback, at toy size (4 envs on one device), its learner's parameters the
+    ``params/...`` ``arrays`` of a bundle (so the state file is that bundle's pair)."""
+    import numpy as np
+    from brax.envs.base import State
+
+    from stages.train.ppo import uint64
+
+    ts = {"env_steps": uint64(env_steps), "key": np.zeros(2, np.uint32)}
+    for name, v in arrays.items():
+        if name.startswith("params/"):
+            _, group, rest = name.split("/", 2)
+            *path, leaf = (_LEARNER[group] + "/" + rest).split("/")
+            node = ts
+            for k in path:
+                node = node.setdefault(k, {})
+            node[leaf] = v
+    ps = type("Data", (), {"qpos": np.zeros((1, 4, 3)), "qvel": np.zeros((1, 4, 2))})()
+    env = State(pipeline_state=ps, obs={"state": np.zeros((1, 4, 5))}, reward=np.zeros((1, 4)),
+                done=np.zeros((1, 4)), metrics={}, info={"counter": np.full((1, 4), env_steps // 4, np.int32)})
+    return ts, env, {}
+
+
 def train_first_checkpoint(bundle, out):
     """regrind-train's first checkpoint of a run that does not continue ``out``'s bundle
-    (`stages.train.train.write_checkpoint` with the run's rows so far, `FIRST_ROW`) for the params
-    of the policy ``bundle`` (a toy one), its meta marked ``complete: false``."""
+    (`stages.train.train.write_checkpoint` with the run's rows so far, `FIRST_ROW`, and its
+    training state, a toy one) for the params of the policy ``bundle`` (a toy one), its meta
+    marked ``complete: false``."""
+    import numpy as np
+
     from stages.common.artifacts import read_npz
+    from stages.train.resume import state_meta
     from stages.train.train import write_checkpoint
 
     art = read_npz(bundle, "policy")
-    write_checkpoint(out, art.data, art.provenance, dict(art.meta, complete=False), FIRST_ROW)
+    # (the arrays `state_arrays` makes of `toy_train_state`, named here: what is interrupted is the writing)
+    arrays = {"training/" + _LEARNER[name.split("/")[1]] + "/" + name.split("/", 2)[2]: v
+              for name, v in art.data.items() if name.startswith("params/")}
+    arrays["env/info/counter"] = np.zeros(4, np.int32)
+    state = (arrays, state_meta(0, art.meta["network"], 4, 1))
+    write_checkpoint(out, art.data, art.provenance, dict(art.meta, complete=False), FIRST_ROW, state)
+
+
+# a bundle's parameter groups in the training state
+_LEARNER = {"normalizer": "normalizer_params", "policy": "params/policy", "value": "params/value"}
 
 
 TRAIN_FIRST_CHECKPOINT = ("import sys; from interrupt_helpers import train_first_checkpoint; "

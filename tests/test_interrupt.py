@@ -450,8 +450,9 @@ def _previous_run(out, bundles):
 
 def test_train_first_checkpoint_interrupted(tmp_path, toy_bundles):
     """`regrind-train --force` over a previous run: its first checkpoint (`write_checkpoint`, at
-    the evaluation before training) puts the new policy.npz and the run's metrics.jsonl.partial in
-    place and removes the previous metrics.jsonl and training.png, together. Interrupted at calls
+    the evaluation before training) puts the new policy.npz, its train_state.npz and the run's
+    metrics.jsonl.partial in place and removes the previous metrics.jsonl and training.png,
+    together. Interrupted at calls
     spread over it and before every rename: the folder is all of the previous run, or the new
     checkpoint with its rows; never the new checkpoint beside the previous run's metrics and plot."""
     out = _previous_run(tmp_path / "policy", toy_bundles)
@@ -459,7 +460,8 @@ def test_train_first_checkpoint_interrupted(tmp_path, toy_bundles):
     r = CliRunner().invoke(_train_first_checkpoint, [str(toy_bundles[1]), str(out)])
     assert r.exit_code == 0, r.output
     new = _digests(out)
-    assert set(new) == {"policy.npz", "metrics.jsonl.partial"} and new["policy.npz"] != old["policy.npz"]
+    assert set(new) == {"policy.npz", "train_state.npz", "metrics.jsonl.partial"}
+    assert new["policy.npz"] != old["policy.npz"]
     assert (out / "metrics.jsonl.partial").read_text() == FIRST_ROW
     points = interrupt_everywhere(_train_first_checkpoint, [toy_bundles[1], out], out, old_files, old, new, before=1,
                                   after=6)
@@ -469,8 +471,9 @@ def test_train_first_checkpoint_interrupted(tmp_path, toy_bundles):
 def test_train_first_checkpoint_killed(tmp_path, toy_bundles):
     """A real SIGKILL of that first checkpoint just before policy.npz is renamed (the last rename):
     the journal decides the new set, and the next read of the policy (a `--continue` link,
-    regrind-evaluate) finishes it: the new checkpoint and its rows, the previous metrics.jsonl and
-    training.png gone."""
+    regrind-evaluate) finishes it: the new checkpoint, its training state and its rows, the
+    previous metrics.jsonl and training.png gone. Killed just before train_state.npz is renamed
+    (after the rows'): the previous policy has no training state beside it until the set is finished."""
     from stages.common.policy import read_policy
 
     clean = _previous_run(tmp_path / "clean", toy_bundles)
@@ -483,25 +486,37 @@ def test_train_first_checkpoint_killed(tmp_path, toy_bundles):
     assert p.returncode == -9, p.stderr
     now = _digests(out)  # (the removals follow the renames)
     assert [now[f] == old[f] for f in ("policy.npz", "metrics.jsonl", "training.png")] == [True, True, True]
-    assert now["metrics.jsonl.partial"] == new["metrics.jsonl.partial"]
+    assert now["metrics.jsonl.partial"] == new["metrics.jsonl.partial"] and now["train_state.npz"] == new["train_state.npz"]
     assert sorted(n.rsplit(".", 1)[1] for n in hidden(out)) == ["commit", "tmp"]
+    assert read_policy(out / "policy.npz").meta["complete"] is False
+    assert _digests(out) == new and hidden(out) == []
+
+    out = _previous_run(tmp_path / "killed_first", toy_bundles)
+    p = run_killed([sys.executable, "-c", TRAIN_FIRST_CHECKPOINT, toy_bundles[1], out], "SIGKILL", "train_state.npz",
+                   timeout=60)
+    assert p.returncode == -9, p.stderr
+    # (the journal decided the new set; only metrics.jsonl.partial, renamed first, is in place)
+    now = {f: d for f, d in _digests(out).items() if not f.startswith(".")}
+    assert now == dict(old, **{"metrics.jsonl.partial": new["metrics.jsonl.partial"]})
     assert read_policy(out / "policy.npz").meta["complete"] is False
     assert _digests(out) == new and hidden(out) == []
 
 
 def test_train_force_run_stopped_after_its_first_checkpoint(tmp_path, inputs, toy_bundles, monkeypatch):
-    """train_policy with --force over a previous run, a Ctrl-C after its first checkpoint (brax's
-    PPO and the MJX env replaced by stand-ins that call the real progress and checkpoint
-    callbacks, so nothing is compiled): the folder holds the new checkpoint and its row, not the
-    previous metrics.jsonl and training.png; a `--continue` link then completes the run from it.
-    A run that writes no checkpoint (nothing to train) writes its outputs all the same."""
+    """train_policy with --force over a previous run, a Ctrl-C after its first checkpoint (the
+    PPO loop and the MJX env replaced by stand-ins that call the real progress and checkpoint
+    callbacks, so nothing is compiled): the folder holds the new checkpoint, its training state
+    and its row, not the previous metrics.jsonl and training.png; a `--continue` link then
+    completes the run from them (exactly: it gets the state file's callback). A run that writes
+    no checkpoint (nothing to train) writes its outputs all the same, and no training state."""
     import json
     from types import SimpleNamespace
 
-    import brax.training.agents.ppo.train as ppo
+    from interrupt_helpers import toy_train_state
 
     import stages.env.factory
-    from stages.common.policy import read_policy
+    import stages.train.ppo as ppo
+    from stages.common.policy import flatten_params, read_policy
     from stages.env.config import default_config
     from stages.train.config import load_ppo_config
     from stages.train.train import train_policy
@@ -511,15 +526,20 @@ def test_train_force_run_stopped_after_its_first_checkpoint(tmp_path, inputs, to
         observation_size=obs, action_size=22, episode_steps=15))
     ev = {"eval/episode_reward": 1.0, "eval/avg_episode_length": 15.0}
 
-    def stopped(**kw):  # the evaluation and checkpoint before training, then a Ctrl-C
+    first = {}
+
+    def stopped(env, eval_env, **kw):  # the evaluation and checkpoint before training, then a Ctrl-C
+        first["params"] = kw["restore_params"]
         kw["progress_fn"](0, ev)
-        kw["policy_params_fn"](0, None, kw["restore_params"])
+        kw["checkpoint_fn"](0, kw["restore_params"], *toy_train_state(flatten_params(kw["restore_params"]), 0))
         raise KeyboardInterrupt
 
-    def finishing(**kw):  # the last evaluation and checkpoint
-        kw["policy_params_fn"](kw["num_timesteps"], None, kw["restore_params"])
-        kw["progress_fn"](kw["num_timesteps"], ev)
-        return None, kw["restore_params"], None
+    def finishing(env, eval_env, **kw):  # the last evaluation and checkpoint
+        assert kw["resume"] is not None and kw["restore_params"] is None  # the state file's continuation
+        params, steps = first["params"], kw["env_steps"] + kw["num_timesteps"]
+        kw["progress_fn"](steps, ev)
+        kw["checkpoint_fn"](steps, params, *toy_train_state(flatten_params(params), steps))
+        return params, ev
 
     (tmp_path / "ppo.yaml").write_text("num_timesteps: 64\nnum_envs: 4\nbatch_size: 4\nnum_minibatches: 2\n"
                                        "num_evals: 2\nnum_eval_envs: 4\npolicy_hidden_layer_sizes: [16, 16]\n"
@@ -534,19 +554,19 @@ def test_train_force_run_stopped_after_its_first_checkpoint(tmp_path, inputs, to
     monkeypatch.setattr(ppo, "train", stopped)
     with pytest.raises(KeyboardInterrupt):
         train(force=True)
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.jsonl.partial", "policy.npz"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.jsonl.partial", "policy.npz", "train_state.npz"]
     b = read_policy(out / "policy.npz")
     assert b.meta["complete"] is False and b.provenance["stage"] == "train" and b.meta["env_steps"] == 0
     assert [json.loads(r)["env_steps"] for r in (out / "metrics.jsonl.partial").read_text().splitlines()] == [0]
 
     monkeypatch.setattr(ppo, "train", finishing)
     train(chain=True)
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.jsonl", "policy.npz", "training.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.jsonl", "policy.npz", "train_state.npz", "training.png"]
     assert read_policy(out / "policy.npz").meta["complete"] is True
     assert [json.loads(r)["env_steps"] for r in (out / "metrics.jsonl").read_text().splitlines()] == [0, 64]
 
-    # a run with nothing to train (brax's PPO returns before any callback, e.g. --num-timesteps 0)
-    monkeypatch.setattr(ppo, "train", lambda **kw: (None, kw["restore_params"], None))
+    # a run with nothing to train (PPO returns before any callback, e.g. --num-timesteps 0)
+    monkeypatch.setattr(ppo, "train", lambda env, eval_env, **kw: (kw["restore_params"], {}))
     train(force=True)
     assert sorted(p.name for p in out.iterdir()) == ["metrics.jsonl", "policy.npz", "training.png"]
     assert (out / "metrics.jsonl").read_text() == ""

@@ -1,9 +1,12 @@
-"""regrind-train at toy size on CPU (brax PPO over the MJX tracking env, real physics and solver):
-the bundle's header, metrics and plot; the numpy actor against brax's own inference; the params
-round trip; a chain link resuming the step count and the curricula; bad input as one line.
+"""regrind-train at toy size on CPU (PPO over the MJX tracking env, real physics and solver):
+the bundle's header, metrics and plot; the PPO loop against brax's own ppo.train; the numpy
+actor against brax's own inference; the params round trip; a chain link continuing exactly (the
+same parameters, optimiser state, env states and metrics as one uninterrupted run); the
+params-only resume of a bundle without its training state; bad input as one line.
 
 One training run (4 envs, 2 iterations of 32 transitions, 16-unit networks) is shared by the
-module; the resume run reuses its compiled training step through JAX's persistent cache.
+module; the resumed link and the uninterrupted run of both links reuse its compiled training
+step and evaluation through JAX's persistent cache.
 Learning itself is measured on a GPU (README, Training).
 
 The hand is the skeleton test hand, given by the path to its hand.yaml (it lives outside
@@ -99,6 +102,46 @@ def test_bundle_header_metrics_and_plot(pair, trained):
     assert not (trained / "metrics.jsonl.partial").exists()
 
 
+@pytest.fixture(scope="module")
+def chain(pair, trained):
+    """The toy run's second link (the toy run is the first): --continue into a new folder from the
+    toy run's bundle (--resume) with twice the budget, so one more iteration."""
+    out = pair / "chain"
+    res = _train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128")
+    assert res.exit_code == 0, res.output
+    assert "continuing exactly at step 64" in res.output
+    return out
+
+
+def test_loop_matches_brax_ppo(trained):
+    """stages/train/ppo.py against brax's own ppo.train as an independent reference: the same
+    seed, config and env (the toy run's, from its bundle) train the same parameters in its two
+    iterations (brax without its evaluations, which train nothing)."""
+    from brax.training.agents.ppo import train as brax_ppo
+
+    from stages.common import jax_compat
+    from stages.common.config_overrides import ConfigDict
+    from stages.common.policy import flatten_params, make_network_factory, read_policy
+    from stages.env.factory import make_env
+    from stages.env.wrappers import wrap_for_training
+
+    b = read_policy(trained / "policy.npz")
+    cfg, ppo = b.meta["env_config"], b.meta["ppo_config"]
+    env = make_env(TASK, HAND, scene_xml=trained.parent / "scene.xml", reference=trained.parent / "reference.npz",
+                   cfg=ConfigDict(cfg, type_safe=False))
+    jax_compat.install()
+    keys = ("num_timesteps", "num_envs", "unroll_length", "batch_size", "num_minibatches", "num_updates_per_batch",
+            "learning_rate", "entropy_cost", "discounting", "gae_lambda", "clipping_epsilon", "max_grad_norm",
+            "reward_scaling", "normalize_observations", "num_evals", "learning_rate_schedule", "desired_kl")
+    _, params, _ = brax_ppo.train(environment=env, wrap_env_fn=wrap_for_training, episode_length=env.episode_steps,
+                                  network_factory=make_network_factory(b.network), seed=0, run_evals=False,
+                                  **{k: ppo[k] for k in keys})
+    want = flatten_params(jax.device_get(params))
+    assert sorted(want) == sorted(b.params)
+    for k, v in want.items():
+        np.testing.assert_allclose(b.params[k], v, rtol=1e-5, atol=1e-7, err_msg=k)
+
+
 def test_numpy_actor_matches_brax_inference(pair, trained):
     """The deploy-side actor (numpy only, from the bundle's description) gives brax's deterministic
     actions on observations of the real env, normaliser included."""
@@ -133,21 +176,25 @@ def test_params_round_trip_and_mismatch(trained):
         unflatten_params(b.params, params_template(wider), "policy.npz")
 
 
-def test_chain_link_resumes_steps_and_curricula(pair, trained):
+def test_chain_link_resumes_steps_and_curricula(pair, trained, chain):
     """One link of a chain (--continue) seeded from a finished run (--resume) with a larger budget:
     it trains what is left of num_timesteps at the same evaluation interval, continues the step
-    count and the curricula, keeps the earlier rows and records its link; a second --continue
-    on the now complete chain changes nothing."""
+    count and every env's curricula (the envs' own counters: 16 control steps each after the
+    first link, 32 after this one), keeps the earlier rows and records its link; a second
+    --continue on the now complete chain changes nothing."""
+    from stages.common.artifacts import read_npz
     from stages.common.policy import read_policy
 
-    out = pair / "chain"
-    res = _train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128")
-    assert res.exit_code == 0, res.output
+    out = chain
     b = read_policy(out / "policy.npz")
     assert b.meta["env_steps"] == 128 and b.meta["complete"] is True
-    assert b.meta["env_config"]["curriculum"]["start_counter"] == 64 // 4
+    assert b.meta["env_config"]["curriculum"]["start_counter"] == 0  # (fresh envs' start: the first link's)
+    st = read_npz(trained / "train_state.npz", "train_state")
+    assert st.meta["env_steps"] == 64 and st.meta["num_envs"] == 4
+    assert st.data["env/info/counter"].tolist() == [16] * 4
+    assert read_npz(out / "train_state.npz", "train_state").data["env/info/counter"].tolist() == [32] * 4
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
-    assert [r["env_steps"] for r in rows if "eval/episode_reward" in r] == [64, 128]
+    assert [r["env_steps"] for r in rows if "eval/episode_reward" in r] == [128]  # (the link's own evaluation)
     assert any(i["path"].endswith("policy.npz") for i in b.provenance["inputs"])
     # the seed run's link, then this one
     assert [(k["env_steps_start"], k["env_steps_end"]) for k in b.meta["links"]] == [(0, 64), (64, 128)]
@@ -156,6 +203,64 @@ def test_chain_link_resumes_steps_and_curricula(pair, trained):
     res = _train(pair, out, "--continue", "--num-timesteps", "128")
     assert res.exit_code == 0 and "complete" in res.output
     assert (out / "policy.npz").read_bytes() == before
+
+
+def test_chain_continues_exactly(pair, trained, chain):
+    """Two links (the toy run, then the chain's link resumed from its checkpoint) against one
+    uninterrupted run of both iterations: the same parameters, optimiser state, PRNG keys, env
+    states and evaluation metrics at the end."""
+    from stages.common.artifacts import read_npz
+    from stages.common.policy import read_policy
+
+    whole = pair / "whole"
+    res = _train(pair, whole, "--num-timesteps", "128", "--num-evals", "3")
+    assert res.exit_code == 0, res.output
+    a, b = read_policy(whole / "policy.npz"), read_policy(chain / "policy.npz")
+    assert a.meta["env_steps"] == b.meta["env_steps"] == 128
+    for k, v in a.params.items():
+        np.testing.assert_allclose(b.params[k], v, rtol=1e-5, atol=1e-7, err_msg=k)
+    sa, sb = (read_npz(d / "train_state.npz", "train_state").data for d in (whole, chain))
+    assert sorted(sa) == sorted(sb) and any(k.startswith("training/optimizer_state/") for k in sa)
+    for k, v in sa.items():
+        if v.dtype.kind in "fc":
+            np.testing.assert_allclose(sb[k], v, rtol=1e-5, atol=1e-7, err_msg=k)
+        else:  # keys, counters, indices
+            np.testing.assert_array_equal(sb[k], v, err_msg=k)
+    rows = [[json.loads(line) for line in (d / "metrics.jsonl").read_text().splitlines()] for d in (whole, chain)]
+    last = [next(r for r in rs if r["env_steps"] == 128 and "eval/episode_reward" in r) for rs in rows]
+    timing = ("walltime", "sps", "epoch_eval_time")
+    keys = [k for k in last[0] if k.startswith(("eval/", "training/")) and not k.endswith(timing)]
+    assert "eval/episode_reward" in keys and "training/total_loss" in keys
+    assert sorted(keys) == sorted(k for k in last[1] if k.startswith(("eval/", "training/")) and not k.endswith(timing))
+    for k in keys:
+        assert last[1][k] == pytest.approx(last[0][k], rel=1e-5, abs=1e-7), k
+
+
+def test_resume_without_training_state(pair, trained, chain, tmp_path):
+    """A bundle without its train_state.npz (a shipped policy) resumes its parameters only, with
+    a line saying what restarts, the curricula's counter from its step count; a state file that
+    is not its bundle's pair, or does not fit the run, is one error line naming it and the field."""
+    import shutil
+
+    from stages.common.policy import read_policy
+
+    seed = tmp_path / "shipped"
+    seed.mkdir()
+    shutil.copy(trained / "policy.npz", seed / "policy.npz")
+    res = _train(pair, tmp_path / "out", "--resume", str(seed / "policy.npz"))  # nothing left to train: no compile
+    assert res.exit_code == 0, res.output
+    assert "no train_state.npz beside it" in res.output and "restart" in res.output
+    b = read_policy(tmp_path / "out" / "policy.npz")
+    assert b.meta["env_steps"] == 64 and b.meta["env_config"]["curriculum"]["start_counter"] == 64 // 4
+    assert not (tmp_path / "out" / "train_state.npz").exists()
+    shutil.copy(chain / "train_state.npz", seed / "train_state.npz")  # the next link's state
+    res = _train(pair, tmp_path / "o2", "--resume", str(seed / "policy.npz"), "--num-timesteps", "128")
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    assert "train_state.npz" in res.output.splitlines()[-1] and "meta.env_steps" in res.output
+    shutil.copy(trained / "train_state.npz", seed / "train_state.npz")
+    res = _train(pair, tmp_path / "o3", "--resume", str(seed / "policy.npz"), "--num-envs", "2")
+    assert res.exit_code == 2 and "train_state.npz" in res.output and "meta.num_envs" in res.output, res.output
+    assert not (tmp_path / "o2" / "policy.npz").exists() and not (tmp_path / "o3" / "policy.npz").exists()
 
 
 def test_bad_input_is_one_line(pair, trained, tmp_path):

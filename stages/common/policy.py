@@ -41,37 +41,48 @@ def _key_name(entry) -> str:
     return str(entry)
 
 
-def flatten_params(params: tuple) -> dict[str, np.ndarray]:
-    """(normalizer, policy, value) pytrees -> {``params/<group>/<path>``: array}."""
+def flatten_tree(prefix: str, tree) -> dict[str, np.ndarray]:
+    """A pytree -> {``<prefix>/<key path>``: array} (dict keys, attribute names and indices joined by '/')."""
     import jax
 
+    return {f"{prefix}/" + "/".join(_key_name(p) for p in path): np.asarray(leaf)
+            for path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]}
+
+
+def unflatten_tree(arrays: Mapping[str, np.ndarray], prefix: str, template, source: str | Path,
+                   missing: str = "is missing: the bundle was written for another network",
+                   expects: str = "the network expects"):
+    """Fill a ``template`` pytree (arrays or ``jax.ShapeDtypeStruct`` leaves) with the arrays
+    `flatten_tree` named, each cast to its leaf's dtype; a missing name or another shape is a
+    `SchemaError` naming ``source`` and the array."""
+    import jax
+    import jax.numpy as jnp
+
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    filled = []
+    for path, leaf in leaves:
+        name = f"{prefix}/" + "/".join(_key_name(p) for p in path)
+        if name not in arrays:
+            raise SchemaError(source, name, missing)
+        arr = np.asarray(arrays[name])
+        if arr.shape != np.shape(leaf):
+            raise SchemaError(source, name, f"has shape {arr.shape}, {expects} {np.shape(leaf)}")
+        filled.append(jnp.asarray(arr, dtype=leaf.dtype if hasattr(leaf, "dtype") else jnp.asarray(leaf).dtype))
+    return jax.tree_util.tree_unflatten(treedef, filled)
+
+
+def flatten_params(params: tuple) -> dict[str, np.ndarray]:
+    """(normalizer, policy, value) pytrees -> {``params/<group>/<path>``: array}."""
     out = {}
     for group, tree in zip(("normalizer", "policy", "value"), params, strict=True):
-        for path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]:
-            name = "/".join(_key_name(p) for p in path)
-            out[f"{PARAM_PREFIX}{group}/{name}"] = np.asarray(leaf)
+        out.update(flatten_tree(f"{PARAM_PREFIX}{group}", tree))
     return out
 
 
 def unflatten_params(arrays: Mapping[str, np.ndarray], template: tuple, source: str | Path = "policy") -> tuple:
     """Fill a (normalizer, policy, value) template pytree with the named arrays of a bundle."""
-    import jax
-    import jax.numpy as jnp
-
-    out = []
-    for group, tree in zip(("normalizer", "policy", "value"), template, strict=True):
-        leaves, treedef = jax.tree_util.tree_flatten_with_path(tree)
-        filled = []
-        for path, leaf in leaves:
-            name = f"{PARAM_PREFIX}{group}/" + "/".join(_key_name(p) for p in path)
-            if name not in arrays:
-                raise SchemaError(source, name, "is missing: the bundle was written for another network")
-            arr = np.asarray(arrays[name])
-            if arr.shape != np.shape(leaf):
-                raise SchemaError(source, name, f"has shape {arr.shape}, the network expects {np.shape(leaf)}")
-            filled.append(jnp.asarray(arr, dtype=jnp.asarray(leaf).dtype))
-        out.append(jax.tree_util.tree_unflatten(treedef, filled))
-    return tuple(out)
+    return tuple(unflatten_tree(arrays, f"{PARAM_PREFIX}{group}", tree, source)
+                 for group, tree in zip(("normalizer", "policy", "value"), template, strict=True))
 
 
 # --------------------------------------------------------------------------------------------

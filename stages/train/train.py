@@ -1,10 +1,12 @@
-"""Residual PPO in the MJX tracking env: one function, explicit arguments (brax's PPO underneath).
+"""Residual PPO in the MJX tracking env: one function, explicit arguments (brax's PPO algorithm,
+`stages.train.ppo`, underneath).
 
 ``train_policy`` builds the training env (the pair's env config) and an evaluation env (same
-config, episodes from the demo's start, full gravity, no pushes), runs brax's PPO with the env's
-own wrappers, and after every evaluation appends the metrics to ``metrics.jsonl.partial`` and
-rewrites the bundle ``policy.npz`` (``complete: false`` until the last one), so a run cut short
-leaves a checkpoint that ``resume`` continues from.
+config, episodes from the demo's start, full gravity, no pushes), runs PPO with the env's own
+wrappers, and after every evaluation appends the metrics to ``metrics.jsonl.partial`` and
+rewrites the bundle ``policy.npz`` (``complete: false`` until the last one) together with the
+training state ``train_state.npz`` (`stages.train.resume`), so a run cut short leaves a
+checkpoint that ``resume`` continues from exactly.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from stages.common.policy import (
 from stages.common.ppo_config import eval_env_config
 
 from .config import ConfigDict, check_ppo_config
+from .resume import state_path
 
 
 @dataclass
@@ -158,9 +161,14 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
     (else ``resume``, else from scratch) and update that folder in place (its metrics are kept and
     extended; the bundle's ``meta.links`` lists every link). A complete bundle is left as it is.
     ``devices``: local accelerators to spread the envs over (brax's pmap; None: all of them);
-    ``num_envs`` is the total over devices and must divide evenly."""
+    ``num_envs`` is the total over devices and must divide evenly.
+
+    A resumed bundle with its training state file beside it (`stages.train.resume.state_path`,
+    written with every checkpoint) continues exactly: optimiser, normaliser, PRNG keys, every
+    env's state and curricula, the step count. Without one (a shipped policy) the network, the
+    normaliser and the value function continue at the bundle's step count, the curricula's
+    counter and the envs' mean support level from its meta, and the rest restarts."""
     import jax
-    from brax.training.agents.ppo import train as ppo
 
     from stages.common import jax_compat
     from stages.env.factory import make_env
@@ -191,23 +199,41 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
         f"{ppo_cfg.num_evals} evaluations -> {out_dir}")
     out_dir.mkdir(parents=True, exist_ok=True)
     offset = 0
+    exact = resume is not None and state_path(resume.path).exists() and jax.process_count() == 1
     if resume is not None:
         offset = int(resume.meta.get("env_steps", 0))
-        # the curricula continue where the resumed run stopped (their counter is per env; the
-        # object support restarts at the mean level the envs had reached)
         env_cfg = ConfigDict(env_cfg.to_dict(), type_safe=False)
-        env_cfg.curriculum.start_counter = int(offset // ppo_cfg.num_envs)
-        level = resume.meta.get("support_level")
-        if level is not None and "support" in env_cfg:
-            env_cfg.support.start = float(level)
+        if exact:  # the envs' states continue; their fresh-start settings stay the resumed run's
+            was = resume.meta.get("env_config", {})
+            env_cfg.curriculum.start_counter = int(was.get("curriculum", {}).get("start_counter", 0))
+            if "support" in env_cfg and "start" in was.get("support", {}):
+                env_cfg.support.start = float(was["support"]["start"])
+        else:
+            # the curricula continue where the resumed run stopped (their counter is per env; the
+            # object support restarts at the mean level the envs had reached)
+            env_cfg.curriculum.start_counter = int(offset // ppo_cfg.num_envs)
+            level = resume.meta.get("support_level")
+            if level is not None and "support" in env_cfg:
+                env_cfg.support.start = float(level)
     env = make_env(task, hand, scene_xml=scene_xml, reference=reference, cfg=env_cfg)
     eval_env = make_env(task, hand, scene_xml=scene_xml, reference=reference, cfg=eval_env_config(env_cfg, ppo_cfg))
     network = network_meta(env.observation_size, env.action_size, ppo_cfg)
-    restore = None
+    restore, resume_fn = None, None
     if resume is not None:
         if resume.network != network:
             raise InputError(resume.path, "meta.network", f"is {resume.network}; this run's network is {network}")
-        restore = unflatten_params(resume.params, params_template(network), resume.path)
+        if exact:
+            from .resume import read_state
+
+            resume_fn, _ = read_state(resume, network, int(ppo_cfg.num_envs))
+            log(f"{state_path(resume.path)}: continuing exactly at step {offset:,d} (optimiser, normaliser, PRNG keys, "
+                "every env's state and curricula)")
+        else:
+            restore = unflatten_params(resume.params, params_template(network), resume.path)
+            why = "several processes" if state_path(resume.path).exists() else f"no {state_path(resume.path).name} beside it"
+            log(f"{resume.path}: {why}: resuming the network, normaliser and value function at step {offset:,d}, the "
+                "curricula's counter and the mean support level; the optimiser's moments, the PRNG keys and each env's "
+                "state, support level and failure histogram restart")
     elif ppo_cfg.get("zero_init_actor_mean", False) or ppo_cfg.get("init_action_std") is not None:
         restore = initial_actor(params_template(network, seed), env.action_size,
                                 zero_mean=bool(ppo_cfg.get("zero_init_actor_mean", False)),
@@ -235,9 +261,10 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
     links = list(resume.meta.get("links", [])) if resume is not None else []
     t0 = time.perf_counter()
     state = {"steps": offset, "last": {}, "params": None, "support": env_cfg.get("support", {}).get("start")}
+    state_file = jax.process_count() == 1  # (with several processes each holds its own envs: not written)
 
     def progress(num_steps: int, metrics: dict) -> None:
-        row = {"env_steps": offset + int(num_steps), "walltime_s": time.perf_counter() - t0, **summarize(metrics)}
+        row = {"env_steps": int(num_steps), "walltime_s": time.perf_counter() - t0, **summarize(metrics)}
         line = json.dumps(row, sort_keys=True) + "\n"
         if pending is not None:  # (before this run's first checkpoint)
             pending.append(line)
@@ -261,30 +288,36 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
             f"success {row.get('eval/success_rate', float('nan')):5.2f}  "
             f"episode {row.get('eval/avg_episode_length', float('nan')):5.0f} steps  "
             f"({row['walltime_s']:.0f} s)")
-        if max_walltime_s is not None and row["walltime_s"] > max_walltime_s and state["params"] is not None:
-            raise _WalltimeReached
 
     def this_link(steps: int) -> dict:
         return {"env_steps_start": offset, "env_steps_end": int(steps), "device": jax.devices()[0].device_kind,
                 "devices": n_dev,
                 "wall_s": round(time.perf_counter() - t_start, 1)}
 
-    def checkpoint(current_step: int, make_policy, params) -> None:
+    def checkpoint(steps: int, params, training_state, env_state, logger_state) -> None:
+        """After each evaluation: the bundle and the training state, together; then the wall-time
+        limit (once this run has trained)."""
         nonlocal pending
-        del make_policy
-        steps = offset + int(current_step)
         meta = _bundle_meta(task, hand, network, env_cfg, ppo_cfg, steps, False, state["last"], reference, scene_xml,
                             state["support"], links + [this_link(steps)])
         state["params"] = params
         if writer:
+            from .resume import state_arrays, state_meta
+
+            train_state = (state_arrays(training_state, env_state, logger_state),
+                           state_meta(steps, network, int(ppo_cfg.num_envs), n_dev)) if state_file else None
             write_checkpoint(out_dir, flatten_params(params), prov, meta,
-                             None if pending is None else "".join(pending))
+                             None if pending is None else "".join(pending), train_state)
             pending = None
+        if max_walltime_s is not None and time.perf_counter() - t0 > max_walltime_s and steps > offset:
+            raise _WalltimeReached
 
     complete = True
+    from . import ppo
+
     try:
-        _, params, _ = ppo.train(
-            environment=env, eval_env=eval_env, wrap_env_fn=wrap_for_training, episode_length=env.episode_steps,
+        params, _ = ppo.train(
+            env, eval_env, wrap_env_fn=wrap_for_training, episode_length=env.episode_steps,
             num_timesteps=remaining, num_envs=int(ppo_cfg.num_envs),
             unroll_length=int(ppo_cfg.unroll_length), batch_size=int(ppo_cfg.batch_size),
             num_minibatches=int(ppo_cfg.num_minibatches), num_updates_per_batch=int(ppo_cfg.num_updates_per_batch),
@@ -297,8 +330,8 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
             learning_rate_schedule=ppo_cfg.get("learning_rate_schedule"), desired_kl=float(ppo_cfg.get("desired_kl", 0.01)),
             log_training_metrics=bool(ppo_cfg.get("log_training_metrics", False)),
             training_metrics_steps=ppo_cfg.get("training_metrics_steps"),
-            seed=int(seed), restore_params=restore, progress_fn=progress, policy_params_fn=checkpoint,
-            max_devices_per_host=n_dev)
+            seed=int(seed), restore_params=restore, env_steps=offset, resume=resume_fn, progress_fn=progress,
+            checkpoint_fn=checkpoint, max_devices_per_host=n_dev)
     except _WalltimeReached:
         complete, params = False, state["params"]
         log(f"stopped at the {max_walltime_s:.0f} s wall-time limit after {state['steps']:,d} env steps")
@@ -307,16 +340,19 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
     final = _bundle_meta(task, hand, network, env_cfg, ppo_cfg, state["steps"], complete, state["last"], reference,
                          scene_xml, state["support"], links + [this_link(state["steps"])])
     if writer:  # with several processes (hosts), process 0 writes the outputs
-        # (a run that made no checkpoint, as brax's PPO with nothing left to train, has its rows here)
+        # (a run that made no checkpoint, as PPO with nothing left to train, has its rows here)
         write_outputs(out_dir, flatten_params(params), prov, final, history, train_history,
                       None if pending is None else "".join(pending))
     metrics_tmp.unlink(missing_ok=True)
     return TrainResult(policy_path, metrics_path, state["steps"], history, params, complete)
 
 
-def write_checkpoint(out_dir: str | Path, arrays: dict, prov: dict, meta: dict, first_rows: str | None = None) -> None:
+def write_checkpoint(out_dir: str | Path, arrays: dict, prov: dict, meta: dict, first_rows: str | None = None,
+                     train_state: tuple[dict, dict] | None = None) -> None:
     """A checkpoint: ``out_dir``/policy.npz replaced by the bundle so far (the flattened ``arrays``
-    and ``meta``, ``complete: false``). ``first_rows``: this is the first checkpoint of a run that
+    and ``meta``, ``complete: false``) and train_state.npz by ``train_state`` (its arrays and meta,
+    `stages.train.resume`), the two together (`written_together`: a kill leaves both previous or
+    both new; without ``train_state`` an earlier one goes). ``first_rows``: this is the first checkpoint of a run that
     does not continue ``out_dir``'s bundle (a fresh run, ``--resume`` of another bundle, ``--force``
     over a previous run), and these are its metrics rows so far: they become metrics.jsonl.partial,
     put in place with the bundle, and the previous run's metrics.jsonl and training.png are removed
@@ -325,20 +361,24 @@ def write_checkpoint(out_dir: str | Path, arrays: dict, prov: dict, meta: dict, 
     never the new checkpoint beside the previous run's metrics and plot."""
     out_dir = Path(out_dir)
     policy_path = out_dir / "policy.npz"
-    if first_rows is None:
+    remove = [] if first_rows is None else [out_dir / "metrics.jsonl", out_dir / "training.png"]
+    if train_state is None and state_path(policy_path).exists():
+        remove.append(state_path(policy_path))
+    with written_together(remove=remove):
         write_npz(policy_path, "policy", arrays, prov, meta, force=True)
-        return
-    with written_together(remove=[out_dir / "metrics.jsonl", out_dir / "training.png"]):
-        write_npz(policy_path, "policy", arrays, prov, meta, force=True)
-        with atomic_path(out_dir / "metrics.jsonl.partial", force=True) as tmp:
-            tmp.write_text(first_rows)
+        if train_state is not None:
+            write_npz(state_path(policy_path), "train_state", train_state[0], prov, train_state[1], force=True)
+        if first_rows is not None:
+            with atomic_path(out_dir / "metrics.jsonl.partial", force=True) as tmp:
+                tmp.write_text(first_rows)
 
 
 def write_outputs(out_dir: str | Path, arrays: dict, prov: dict, meta: dict, history: list[dict],
                   train_history: list[dict], rows: str | None = None) -> None:
     """The end of a run: ``out_dir``'s policy.npz (the flattened ``arrays`` and ``meta``),
     metrics.jsonl (the rows of the run's ``metrics.jsonl.partial``, or ``rows`` where the run wrote
-    no checkpoint and so no partial rows) and training.png (`plot_history`
+    no checkpoint and so no partial rows, and which removes an earlier run's train_state.npz) and
+    training.png (`plot_history`
     of ``history`` and ``train_history``) put in place together, and metrics.jsonl.partial removed
     with them (`written_together`): a Ctrl-C or a kill at any point leaves the three all previous
     (the last checkpoint beside the previous metrics and plot, and the partial rows a chain's next
@@ -346,7 +386,10 @@ def write_outputs(out_dir: str | Path, arrays: dict, prov: dict, meta: dict, his
     out_dir = Path(out_dir)
     policy_path, metrics_path = out_dir / "policy.npz", out_dir / "metrics.jsonl"
     partial = metrics_path.with_name(metrics_path.name + ".partial")
-    with written_together(remove=[partial]):  # the policy, its metrics and plot: all previous or all new
+    remove = [partial]
+    if rows is not None and state_path(policy_path).exists():  # (no checkpoint: an earlier run's state goes)
+        remove.append(state_path(policy_path))
+    with written_together(remove=remove):  # the policy, its metrics and plot: all previous or all new
         write_npz(policy_path, "policy", arrays, prov, meta, force=True)
         with atomic_path(metrics_path, force=True) as tmp:
             tmp.write_text(partial.read_text() if rows is None else rows)
