@@ -57,6 +57,9 @@ def pair(tmp_path_factory):
     # recorded as retarget records a hand given by path, relative to the checkout
     assert (meta["hand"], meta["hand_yaml"]) == ("skeleton", "tests/assets/skeleton_hand/hand.yaml")
     (d / "tiny.yaml").write_text(TINY)
+    # the same with 4 evaluation envs: an evaluation of 128 takes about 100 s on 2 CPU cores, and
+    # which envs are evaluated changes neither training nor the evaluator's keys
+    (d / "tiny_eval4.yaml").write_text(TINY.replace("num_eval_envs: 128", "num_eval_envs: 4"))
     # an env override file in place of the pair's training recipe: object support on (its code
     # path trains here), the default 0.15 m termination, so the evaluation below runs every episode
     # of the lifted test reference to its end
@@ -64,11 +67,11 @@ def pair(tmp_path_factory):
     return d
 
 
-def _train(pair, out, *extra):
+def _train(pair, out, *extra, ppo="tiny.yaml"):
     from stages.train.cli import main
 
     return CliRunner().invoke(main, [str(pair / "reference.npz"), "--out", str(out), "--ppo-config",
-                                     str(pair / "tiny.yaml"), "--env-config", str(pair / "env.yaml"), "--seed", "0",
+                                     str(pair / ppo), "--env-config", str(pair / "env.yaml"), "--seed", "0",
                                      *extra])
 
 
@@ -105,9 +108,10 @@ def test_bundle_header_metrics_and_plot(pair, trained):
 @pytest.fixture(scope="module")
 def chain(pair, trained):
     """The toy run's second link (the toy run is the first): --continue into a new folder from the
-    toy run's bundle (--resume) with twice the budget, so one more iteration."""
+    toy run's bundle (--resume) with twice the budget, so one more iteration, evaluated on 4 envs."""
     out = pair / "chain"
-    res = _train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128")
+    res = _train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128",
+                 ppo="tiny_eval4.yaml")
     assert res.exit_code == 0, res.output
     assert "continuing exactly at step 64" in res.output
     return out
@@ -208,12 +212,12 @@ def test_chain_link_resumes_steps_and_curricula(pair, trained, chain):
 def test_chain_continues_exactly(pair, trained, chain):
     """Two links (the toy run, then the chain's link resumed from its checkpoint) against one
     uninterrupted run of both iterations: the same parameters, optimiser state, PRNG keys, env
-    states and evaluation metrics at the end."""
+    states and evaluation metrics at the end (both evaluating 4 envs there)."""
     from stages.common.artifacts import read_npz
     from stages.common.policy import read_policy
 
     whole = pair / "whole"
-    res = _train(pair, whole, "--num-timesteps", "128", "--num-evals", "3")
+    res = _train(pair, whole, "--num-timesteps", "128", "--num-evals", "3", ppo="tiny_eval4.yaml")
     assert res.exit_code == 0, res.output
     a, b = read_policy(whole / "policy.npz"), read_policy(chain / "policy.npz")
     assert a.meta["env_steps"] == b.meta["env_steps"] == 128
