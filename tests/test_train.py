@@ -374,3 +374,36 @@ def test_initial_actor_zero_mean_and_set_std_through_brax_networks():
     cfg.init_action_std = "wide"
     with pytest.raises(InputError, match="init_action_std"):
         check_ppo_config(cfg)
+
+
+def test_episode_logger_continues_from_its_state():
+    """The training-episode logger (brax's EpisodeMetricsLogger's means) handed its state, as a
+    resumed run is, logs what the logger that ran on logs; and the adaptive-KL learning rate, in
+    optax's injected hyperparameters, survives the state file's flattening."""
+    import optax
+
+    from stages.common.policy import flatten_tree, unflatten_tree
+    from stages.train.ppo import EpisodeMetrics
+
+    rng = np.random.default_rng(0)
+    batches = [({"length": rng.integers(1, 15, (4, 3)).astype(np.float32), "reward": rng.normal(size=(4, 3)),
+                 "err_per_step": rng.normal(size=(4, 3))}, rng.random((4, 3)) < 0.3, {"loss": rng.normal(size=(2,))})
+               for _ in range(40)]
+    rows, resumed = [], []
+    one = EpisodeMetrics(24, lambda s, m: rows.append((s, m)), buffer_size=10)
+    for b in batches[:20]:
+        one.update(*b)
+    two = EpisodeMetrics(24, lambda s, m: resumed.append((s, m)), buffer_size=10, state=one.state())
+    n = len(rows)
+    for b in batches[20:]:
+        one.update(*b)
+        two.update(*b)
+    assert len(rows) - n == len(resumed) > 3
+    for (s1, m1), (s2, m2) in zip(rows[n:], resumed, strict=True):
+        assert s1 == s2 and sorted(m1) == sorted(m2)
+        assert all(m1[k] == m2[k] for k in m1 if k != "episode/sps")
+    opt = optax.chain(optax.clip_by_global_norm(1.0), optax.inject_hyperparams(optax.adam)(learning_rate=1e-3))
+    state = opt.init({"w": jax.numpy.ones(3)})
+    state[-1].hyperparams["learning_rate"] = jax.numpy.asarray(3e-4)
+    back = unflatten_tree(flatten_tree("o", state), "o", opt.init({"w": jax.numpy.ones(3)}), "train_state.npz")
+    assert float(back[-1].hyperparams["learning_rate"]) == pytest.approx(3e-4)

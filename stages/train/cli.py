@@ -27,7 +27,8 @@ from stages.common.errors import InputError
 @click.option("--max-walltime", type=float, default=None,
               help="stop at the first evaluation after this many seconds (the bundle is marked complete: false)")
 @click.option("--resume", type=click.Path(path_type=Path), default=None,
-              help="a policy.npz to continue from (its network, normaliser and value function)")
+              help="a policy.npz to continue from: exactly where the train_state.npz written with it is beside it, "
+                   "else its network, normaliser and value function (the rest restarts)")
 @click.option("--continue", "chain", is_flag=True,
               help="one link of a training chain: continue OUT/policy.npz where it exists (else --resume, else from "
                    "scratch) and update OUT in place; a complete chain is left as it is")
