@@ -2,8 +2,8 @@
 (XLA_FLAGS=--xla_force_host_platform_device_count=2, so it runs in a fresh process): with the
 same total env count as tests/test_train.py's one-device toy run, the 2-device run gives that
 run's step count, evaluation rows and curricula counter, the checkpoint layout of a one-device
-bundle (params_template, what a one-device run writes), and its bundle runs through the same
-policy code. (One training run only: a second, one-device run here would double the test's
+bundle (params_template, what a one-device run writes), its training state holds the envs of
+both devices, and its bundle runs through the same policy code. (One training run only: a second, one-device run here would double the test's
 compile time for numbers test_train.py already pins.)
 """
 
@@ -49,6 +49,10 @@ for n in (2,):
               "layout": {k: list(v.shape) for k, v in b.params.items()}, "devices": b.meta["links"][-1]["devices"],
               "actor": b.actor()([0.1] * b.network["observation_size"]["state"]).tolist(),
               "one_device_layout": {k: list(v.shape) for k, v in flatten_params(params_template(b.network)).items()}}
+    from stages.common.artifacts import read_npz
+    st = read_npz(res.policy_path.with_name("train_state.npz"), "train_state")
+    out[n]["state"] = {"devices": st.meta["devices"], "env_steps": st.meta["env_steps"],
+                       "counter": st.data["env/info/counter"].tolist()}
 print("RESULT " + json.dumps(out))
 """
 
@@ -66,3 +70,5 @@ def test_two_devices_match_one(tmp_path):
     assert two["start_counter"] == 0
     assert two["layout"] == two["one_device_layout"]
     assert len(two["actor"]) == 22 and all(abs(a) <= 1 for a in two["actor"])
+    # the training state beside it: the envs of both devices on one axis, 16 control steps each
+    assert two["state"] == {"devices": 2, "env_steps": 64, "counter": [16] * 4}
