@@ -238,7 +238,8 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
         restore = initial_actor(params_template(network, seed), env.action_size,
                                 zero_mean=bool(ppo_cfg.get("zero_init_actor_mean", False)),
                                 std=ppo_cfg.get("init_action_std"))
-    inputs = [reference] + ([scene_xml] if scene_xml else []) + ([resume.path] if resume is not None else [])
+    inputs = [reference] + ([scene_xml] if scene_xml else []) + ([resume.path] if resume is not None else []) + \
+        ([state_path(resume.path)] if exact else [])
     prov = provenance("train", {"env": env_cfg.to_dict(), "ppo": ppo_cfg.to_dict()}, inputs, seed)
 
     history: list[dict] = []
