@@ -34,10 +34,46 @@ def _device_put_replicated(x, devices):
 
 def avoid_cpu_deadlock() -> None:
     """Add `CPU_XLA_FLAGS` to XLA_FLAGS (read when JAX creates its CPU backend: call before the first
-    computation) unless the user set that flag."""
+    computation) unless the user set that flag; and `atomic_compilation_cache`."""
     flags = os.environ.get("XLA_FLAGS", "")
     if CPU_XLA_FLAGS.split("=")[0] not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} {CPU_XLA_FLAGS}".strip()
+    atomic_compilation_cache()
+
+
+def atomic_compilation_cache() -> None:
+    """Make JAX's persistent compilation cache write each entry whole: to a temporary file beside
+    it, then renamed into place. JAX writes the entry's file in place, so a process killed while
+    writing one (the interrupt tests kill training mid-compile), or a second process reading it
+    meanwhile (the tests' two workers share one cache), left a truncated executable that the next
+    reader deserialised and crashed on (a segmentation fault in ``get_executable_and_time``). Only
+    where eviction is off (JAX's default, which then takes no lock) and the cache is a local folder;
+    elsewhere JAX's own ``put`` runs."""
+    try:
+        from jax._src import lru_cache
+    except ImportError:  # (another JAX layout: its own behaviour)
+        return
+    cls = getattr(lru_cache, "LRUCache", None)
+    suffix = getattr(lru_cache, "_CACHE_SUFFIX", None)
+    if cls is None or suffix is None or getattr(cls.put, "_regrind_atomic", False):
+        return
+    jax_put = cls.put
+
+    def put(self, key: str, value: bytes) -> None:
+        if getattr(self, "eviction_enabled", True) or "://" in str(self.path):
+            return jax_put(self, key, value)
+        if not key:
+            raise ValueError("key cannot be empty")
+        path = os.path.join(str(self.path), f"{key}{suffix}")
+        if os.path.exists(path):
+            return
+        tmp = os.path.join(str(self.path), f".{key}{suffix}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            f.write(value)
+        os.replace(tmp, path)
+
+    put._regrind_atomic = True
+    cls.put = put
 
 
 def prepare_jax() -> None:
