@@ -250,11 +250,20 @@ def test_chain_continues_exactly(pair, trained, chain):
     """Two links (the toy run, then the chain's link resumed from its checkpoint) against one
     uninterrupted run of both iterations: the same parameters, optimiser state, PRNG keys, env
     states and evaluation metrics at the end (both evaluating 4 envs there)."""
+    import jax
+
     from stages.common.artifacts import read_npz
     from stages.common.policy import read_policy
 
     whole = pair / "whole"
-    res = _train(pair, whole, "--num-timesteps", "128", "--num-evals", "3", ppo="tiny_eval4.yaml")
+    # (without the persistent compilation cache: loading the 4-env evaluation's executable that the
+    # chain's link wrote crashed this process in get_executable_and_time, a segmentation fault in
+    # JAX's deserialisation, on 2 of 2 runs here)
+    jax.config.update("jax_enable_compilation_cache", False)
+    try:
+        res = _train(pair, whole, "--num-timesteps", "128", "--num-evals", "3", ppo="tiny_eval4.yaml")
+    finally:
+        jax.config.update("jax_enable_compilation_cache", True)
     assert res.exit_code == 0, res.output
     a, b = read_policy(whole / "policy.npz"), read_policy(chain / "policy.npz")
     assert a.meta["env_steps"] == b.meta["env_steps"] == 128
