@@ -45,9 +45,10 @@ def atomic_compilation_cache() -> None:
     """Make JAX's persistent compilation cache write each entry whole: to a temporary file beside
     it, then renamed into place. JAX writes the entry's file in place, so a process killed while
     writing one (the interrupt tests kill training mid-compile), or a second process reading it
-    meanwhile (the tests' two workers share one cache), left a truncated executable that the next
-    reader deserialised and crashed on (a segmentation fault in ``get_executable_and_time``). Only
-    where eviction is off (JAX's default, which then takes no lock) and the cache is a local folder;
+    meanwhile (the tests' two workers share one cache), could leave or read a truncated
+    executable. (Not the cause of the segmentation fault in ``get_executable_and_time`` seen in
+    test_chain_continues_exactly: that recurred with a fresh cache and whole entries.) Only where
+    eviction is off (JAX's default, which then takes no lock) and the cache is a local folder;
     elsewhere JAX's own ``put`` runs."""
     try:
         from jax._src import lru_cache

@@ -68,6 +68,12 @@ def contact_flags(gaps: np.ndarray, on: float, off: float, min_frames: int = 1) 
     return flags
 
 
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """3x^2 - 2x^3 on [0, 1] (0 below, 1 above): a ramp with zero slope at both ends."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
 def approach_progress(flags: np.ndarray, lead: int, ramp: int) -> np.ndarray:
     """(T, K) progress of each keypoint's approach to its contact, 0 where none is under way. The
     demo is known ahead, so a contact that starts at frame t0 > 0 is approached ahead of time: the
@@ -86,7 +92,7 @@ def approach_progress(flags: np.ndarray, lead: int, ramp: int) -> np.ndarray:
                 continue
             t = np.arange(max(a - lead, 0), min(a + ramp, b))
             x = (t - (a - lead) + 1) / span
-            s = x * x * (3 - 2 * x)
+            s = smoothstep(x)
             before = t < a
             out[t[before], k] = np.maximum(out[t[before], k], s[before])
             out[t[~before], k] = s[~before]

@@ -84,7 +84,7 @@ def retarget_config(task: str, hand=None, **overrides) -> RetargetConfig:
     scissors), then ``overrides`` (a command's options; None values are left out)."""
     from dataclasses import fields
 
-    known = {f.name: f.type for f in fields(RetargetConfig)}
+    known = {f.name for f in fields(RetargetConfig)}
     pair = dict((getattr(hand, "retarget", None) or {}).get(task, {}))
     for k, v in pair.items():
         if k not in known:

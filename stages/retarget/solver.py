@@ -78,7 +78,7 @@ class RetargetConfig:
     approach_search: float = 0.3         # how far a finger's distance is looked for when its approach starts [m]
     depth_weight: float = 0.0            # a contacting fingertip site as deep along the human distal bone as
                                          # the human finger's end (anchors.py) [cost/m^2], on the contact
-                                         # schedule; 0: off (a task turns it on: Task.retarget)
+                                         # schedule; 0: off (a pair turns it on: hand.yaml retarget.<task>)
     depth_smooth: float = 8.0            # the anchors smoothed in their object part's frame (Gaussian sigma
                                          # [frames]): the demo's keypoint noise, not the object's motion
     qp_solver: str = "osqp"              # qpsolvers backend ("daqp": dense active set, faster here)
@@ -417,7 +417,7 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
     ``human_keypoints21`` (T, 21, 3) (for the first frame's wrist frame); all already scaled by
     the object scale ``scale`` (which scales the human finger radius and the contact thresholds)."""
     from .anchors import depth_anchors, ends_beyond
-    from .contact import approach_progress, contact_flags, contact_groups, human_gaps, release_weights
+    from .contact import approach_progress, contact_flags, contact_groups, human_gaps, release_weights, smoothstep
     from .mesh import smoothed_adjacency
 
     cfg = cfg or RetargetConfig()
@@ -453,17 +453,21 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
     # fingertip depth (anchors.py): each contacting tip as deep along the human distal bone as the
     # human finger's end, on the contact schedule; approached as the contact is, from where the tip
     # was when the window opened
-    anchors, anchor_dirs, tips = depth_anchors(model, human_keypoints, human_keypoints21, object_qpos, object_joint,
-                                               ends_beyond(hand, cfg.human_finger_radius * scale), cfg.depth_smooth,
-                                               active)
+    if cfg.depth_weight > 0:
+        anchors, anchor_dirs, tips = depth_anchors(model, human_keypoints, human_keypoints21, object_qpos, object_joint,
+                                                   ends_beyond(hand, cfg.human_finger_radius * scale), cfg.depth_smooth,
+                                                   active)
+    else:  # (off: no anchors to compute, every frame's depth term is absent)
+        anchors = anchor_dirs = None
+        tips = np.zeros(K, bool)
     depth_w = cfg.depth_weight * np.where(active & tips[None], scale_k, 0.0)
     # a contact held from the first frame has no onset to approach, but its anchor is approached all
     # the same, from the first frame's solution (else the palm jumped at 11 rad/s over the first
     # frames to reach it: WUJI's scissors slice)
     held = active[0] & (progress_k[0] >= 1.0)
     depth_progress = progress_k.copy()
-    ramp = np.arange(1, T) / float(cfg.contact_lead + cfg.contact_ramp)
-    depth_progress[1:, held] = np.minimum(progress_k[1:, held], (np.minimum(ramp, 1.0) ** 2 * (3 - 2 * np.minimum(ramp, 1.0)))[:, None])
+    ramp = smoothstep(np.arange(1, T) / float(cfg.contact_lead + cfg.contact_ramp))
+    depth_progress[1:, held] = np.minimum(progress_k[1:, held], ramp[:, None])
     depth_w[0, held] = 0.0
     anchor_from = np.zeros((K, 3))
     start_gap = np.full(K, np.nan)
@@ -478,8 +482,9 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
         opens = active[t] & (progress_k[t] < 1.0) & (~active[t - 1] if t else False) & has_geoms
         if q_prev is not None and opens.any():
             start_gap[opens] = solver.contact_distances(q_prev, [groups[k] for k in np.nonzero(opens)[0]])
-            anchor_from[opens] = kps[-1][opens] - anchors[t, opens]
-        if t == 1:
+            if anchors is not None:
+                anchor_from[opens] = kps[-1][opens] - anchors[t, opens]
+        if t == 1 and held.any() and anchors is not None:
             anchor_from[held] = kps[-1][held] - anchors[t, held]
         start_gap[~active[t] | (progress_k[t] >= 1.0)] = np.nan
         anchor_from[~active[t] | (depth_progress[t] >= 1.0)] = 0.0
