@@ -1,12 +1,13 @@
 """regrind-train at toy size on CPU (PPO over the MJX tracking env, real physics and solver):
-the bundle's header, metrics and plot; the PPO loop against brax's own ppo.train; the numpy
-actor against brax's own inference; the params round trip; a chain link continuing exactly (the
-same parameters, optimiser state, env states and metrics as one uninterrupted run); the
-params-only resume of a bundle without its training state; bad input as one line.
+the bundle's header, metrics and plot; the numpy actor against brax's own inference; the params
+round trip; a chain link continuing exactly (the same parameters, optimiser state, env states and
+metrics as one uninterrupted run); the params-only resume of a bundle without its training state;
+bad input as one line; regrind-evaluate of the toy policy at the default evaluation size. The
+PPO loop against brax's own ppo.train: tests/test_train_brax.py.
 
-One training run (4 envs, 2 iterations of 32 transitions, 16-unit networks) is shared by the
-module; the resumed link and the uninterrupted run of both links reuse its compiled training
-step and evaluation through JAX's persistent cache.
+One training run (4 envs, 2 iterations of 32 transitions, 16-unit networks; tests/train_helpers.py)
+is shared by the module; the resumed link and the uninterrupted run of both links, each in a
+process of its own, load its compiled training step and evaluation from JAX's persistent cache.
 Learning itself is measured on a GPU (README, Training).
 
 The hand is the skeleton test hand, given by the path to its hand.yaml (it lives outside
@@ -16,63 +17,31 @@ the same hand. It costs no MJX compile of its own: the toy run trains some hand 
 """
 
 import json
-from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from reference_helpers import write_still_reference
-
-# num_eval_envs at its default (128): a CPU run with the default evaluation size once hung in
-# XLA's CPU thread pool (README "Determinism": batched LAPACK factorisations deadlocked on 2
-# cores); this run finishing is the test that it no longer does
-TINY = """num_timesteps: 64
-num_envs: 4
-unroll_length: 4
-batch_size: 4
-num_minibatches: 2
-num_updates_per_batch: 1
-num_evals: 2
-num_eval_envs: 128
-policy_hidden_layer_sizes: [16, 16]
-value_hidden_layer_sizes: [16, 16]
-"""
+from train_helpers import ACTIONS, HAND, TASK, make_pair, run_train, train_args
 
 pytestmark = [pytest.mark.slow, pytest.mark.mjx]
-
-TASK = "scissors"
-HAND = Path(__file__).parent / "assets" / "skeleton_hand" / "hand.yaml"  # name: skeleton, 45 joints
-ACTIONS = 6 + 45  # the wrist's 6 + one per hand joint
 
 
 @pytest.fixture(scope="module")
 def pair(tmp_path_factory):
-    from stages.common.models.scene import build_scene
-
-    d = tmp_path_factory.mktemp("train")
-    scene = build_scene(TASK, HAND, visual=False)
-    scene.write(d / "scene.xml")
-    _, meta = write_still_reference(d / "reference.npz", scene, T=60)
-    # recorded as retarget records a hand given by path, relative to the checkout
-    assert (meta["hand"], meta["hand_yaml"]) == ("skeleton", "tests/assets/skeleton_hand/hand.yaml")
-    (d / "tiny.yaml").write_text(TINY)
-    # the same with 4 evaluation envs: an evaluation of 128 takes about 100 s on 2 CPU cores, and
-    # which envs are evaluated changes neither training nor the evaluator's keys
-    (d / "tiny_eval4.yaml").write_text(TINY.replace("num_eval_envs: 128", "num_eval_envs: 4"))
-    # an env override file in place of the pair's training recipe: object support on (its code
-    # path trains here), the default 0.15 m termination, so the evaluation below runs every episode
-    # of the lifted test reference to its end
-    (d / "env.yaml").write_text("support:\n  enabled: true\ntermination:\n  keypoint_error: 0.15\n")
-    return d
+    return make_pair(tmp_path_factory.mktemp("train"))
 
 
-def _train(pair, out, *extra, ppo="tiny.yaml"):
+def _train(pair, out, *extra):
+    """A training run (compiles, or loads from the cache): in a process of its own."""
+    return run_train(pair, out, *extra)
+
+
+def _train_here(pair, out, *extra):
+    """A run that stops before it compiles anything (an error, nothing left to train): here."""
     from stages.train.cli import main
 
-    return CliRunner().invoke(main, [str(pair / "reference.npz"), "--out", str(out), "--ppo-config",
-                                     str(pair / ppo), "--env-config", str(pair / "env.yaml"), "--seed", "0",
-                                     *extra])
+    return CliRunner().invoke(main, train_args(pair, out, *extra))
 
 
 @pytest.fixture(scope="module")
@@ -110,77 +79,10 @@ def chain(pair, trained):
     """The toy run's second link (the toy run is the first): --continue into a new folder from the
     toy run's bundle (--resume) with twice the budget, so one more iteration, evaluated on 4 envs."""
     out = pair / "chain"
-    res = _train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128",
-                 ppo="tiny_eval4.yaml")
+    res = _train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128")
     assert res.exit_code == 0, res.output
     assert "continuing exactly at step 64" in res.output
     return out
-
-
-def _brax_reference(trained, **over):
-    """brax's own ppo.train and the toy run's env, network and PPO settings (from its bundle):
-    (brax's params, brax's progress rows, the env, the eval env, the settings, the bundle)."""
-    from brax.training.agents.ppo import train as brax_ppo
-
-    from stages.common import jax_compat
-    from stages.common.config_overrides import ConfigDict
-    from stages.common.policy import make_network_factory, read_policy
-    from stages.common.ppo_config import eval_env_config
-    from stages.env.factory import make_env
-    from stages.env.wrappers import wrap_for_training
-
-    b = read_policy(trained / "policy.npz")
-    cfg, ppo = ConfigDict(b.meta["env_config"], type_safe=False), ConfigDict(b.meta["ppo_config"], type_safe=False)
-    where = dict(scene_xml=trained.parent / "scene.xml", reference=trained.parent / "reference.npz")
-    env, eval_env = make_env(TASK, HAND, cfg=cfg, **where), make_env(TASK, HAND, cfg=eval_env_config(cfg, ppo), **where)
-    jax_compat.install()
-    keys = ("num_timesteps", "num_envs", "unroll_length", "batch_size", "num_minibatches", "num_updates_per_batch",
-            "learning_rate", "entropy_cost", "discounting", "gae_lambda", "clipping_epsilon", "max_grad_norm",
-            "reward_scaling", "normalize_observations", "num_evals", "learning_rate_schedule", "desired_kl")
-    kw = dict({k: ppo[k] for k in keys}, wrap_env_fn=wrap_for_training, episode_length=env.episode_steps,
-              network_factory=make_network_factory(b.network), seed=0, **over)
-    rows = []
-    _, params, _ = brax_ppo.train(environment=env, run_evals=False, progress_fn=lambda s, m: rows.append((s, m)), **kw)
-    return jax.device_get(params), rows, env, eval_env, kw, b
-
-
-def _assert_same_params(got, want):
-    from stages.common.policy import flatten_params
-
-    got, want = (p if isinstance(p, dict) else flatten_params(p) for p in (got, want))
-    assert sorted(got) == sorted(want)
-    for k, v in want.items():
-        np.testing.assert_allclose(got[k], v, rtol=1e-5, atol=1e-7, err_msg=k)
-
-
-def test_loop_matches_brax_ppo(trained):
-    """stages/train/ppo.py against brax's own ppo.train as an independent reference: the same
-    seed, config and env (the toy run's, from its bundle) train the same parameters in its two
-    iterations (brax without its evaluations, which train nothing)."""
-    params, _, _, _, _, b = _brax_reference(trained)
-    _assert_same_params(b.params, params)
-
-
-def test_loop_matches_brax_ppo_adaptive_kl_and_episode_metrics(trained):
-    """The same with the pair recipes' adaptive-KL learning rate and training-episode metrics on:
-    the same parameters and the same training-episode means at the same steps as brax's."""
-    from stages.train import ppo
-
-    over = dict(learning_rate_schedule="ADAPTIVE_KL", log_training_metrics=True)
-    want, brax_rows, env, eval_env, kw, _ = _brax_reference(trained, **over)
-    rows = []
-    got, _ = ppo.train(env, eval_env, num_eval_envs=4, deterministic_eval=True,
-                       progress_fn=lambda s, m: rows.append((s, m)), **kw)
-    _assert_same_params(got, want)
-
-    def episodes(rs):
-        return [(s, {k: float(v) for k, v in m.items() if k != "episode/sps"}) for s, m in rs if "episode/sps" in m]
-
-    ours, theirs = episodes(rows), episodes(brax_rows)
-    assert [s for s, _ in ours] == [s for s, _ in theirs] == [32, 64]
-    assert "episode/length" in ours[-1][1] and "episode/kl_mean" in ours[-1][1]
-    for (_, a), (_, b) in zip(ours, theirs, strict=True):
-        assert sorted(a) == sorted(b) and all(a[k] == pytest.approx(b[k], rel=1e-5, abs=1e-7) for k in a), (a, b)
 
 
 def test_numpy_actor_matches_brax_inference(pair, trained):
@@ -241,7 +143,7 @@ def test_chain_link_resumes_steps_and_curricula(pair, trained, chain):
     assert [(k["env_steps_start"], k["env_steps_end"]) for k in b.meta["links"]] == [(0, 64), (64, 128)]
     assert all(k["wall_s"] > 0 and k["device"] for k in b.meta["links"])
     before = (out / "policy.npz").read_bytes()
-    res = _train(pair, out, "--continue", "--num-timesteps", "128")
+    res = _train_here(pair, out, "--continue", "--num-timesteps", "128")
     assert res.exit_code == 0 and "complete" in res.output
     assert (out / "policy.npz").read_bytes() == before
 
@@ -250,20 +152,11 @@ def test_chain_continues_exactly(pair, trained, chain):
     """Two links (the toy run, then the chain's link resumed from its checkpoint) against one
     uninterrupted run of both iterations: the same parameters, optimiser state, PRNG keys, env
     states and evaluation metrics at the end (both evaluating 4 envs there)."""
-    import jax
-
     from stages.common.artifacts import read_npz
     from stages.common.policy import read_policy
 
     whole = pair / "whole"
-    # (without the persistent compilation cache: loading the 4-env evaluation's executable that the
-    # chain's link wrote crashed this process in get_executable_and_time, a segmentation fault in
-    # JAX's deserialisation, on 2 of 2 runs here)
-    jax.config.update("jax_enable_compilation_cache", False)
-    try:
-        res = _train(pair, whole, "--num-timesteps", "128", "--num-evals", "3", ppo="tiny_eval4.yaml")
-    finally:
-        jax.config.update("jax_enable_compilation_cache", True)
+    res = _train(pair, whole, "--num-timesteps", "128", "--num-evals", "3")
     assert res.exit_code == 0, res.output
     a, b = read_policy(whole / "policy.npz"), read_policy(chain / "policy.npz")
     assert a.meta["env_steps"] == b.meta["env_steps"] == 128
@@ -297,24 +190,24 @@ def test_resume_without_training_state(pair, trained, chain, tmp_path):
     seed = tmp_path / "shipped"
     seed.mkdir()
     shutil.copy(trained / "policy.npz", seed / "policy.npz")
-    res = _train(pair, tmp_path / "out", "--resume", str(seed / "policy.npz"))  # nothing left to train: no compile
+    res = _train_here(pair, tmp_path / "out", "--resume", str(seed / "policy.npz"))  # nothing left to train: no compile
     assert res.exit_code == 0, res.output
     assert "no train_state.npz beside it" in res.output and "restart" in res.output
     b = read_policy(tmp_path / "out" / "policy.npz")
     assert b.meta["env_steps"] == 64 and b.meta["env_config"]["curriculum"]["start_counter"] == 64 // 4
     assert not (tmp_path / "out" / "train_state.npz").exists()
     shutil.copy(chain / "train_state.npz", seed / "train_state.npz")  # the next link's state
-    res = _train(pair, tmp_path / "o2", "--resume", str(seed / "policy.npz"), "--num-timesteps", "128")
+    res = _train_here(pair, tmp_path / "o2", "--resume", str(seed / "policy.npz"), "--num-timesteps", "128")
     assert res.exit_code == 2 and "Traceback" not in res.output, res.output
     assert "train_state.npz" in res.output.splitlines()[-1] and "meta.env_steps" in res.output
     shutil.copy(trained / "train_state.npz", seed / "train_state.npz")
-    res = _train(pair, tmp_path / "o3", "--resume", str(seed / "policy.npz"), "--num-envs", "2")
+    res = _train_here(pair, tmp_path / "o3", "--resume", str(seed / "policy.npz"), "--num-envs", "2")
     assert res.exit_code == 2 and "train_state.npz" in res.output and "meta.num_envs" in res.output, res.output
     assert not (tmp_path / "o2" / "policy.npz").exists() and not (tmp_path / "o3" / "policy.npz").exists()
 
 
 def test_bad_input_is_one_line(pair, trained, tmp_path):
-    res = _train(pair, trained)  # the output exists: kept without --force
+    res = _train_here(pair, trained)  # the output exists: kept without --force
     assert res.exit_code == 2 and "policy.npz" in res.output and "exists" in res.output
     assert len(res.output.strip().splitlines()) == 1
     bad = tmp_path / "bad.yaml"
@@ -334,19 +227,23 @@ def test_bad_input_is_one_line(pair, trained, tmp_path):
 def test_evaluate_policy_report(pair, trained, tmp_path):
     """regrind-evaluate with the toy policy on the test reference (60 frames at 120 Hz, the object
     lifted along a line): every episode runs to the demo's end, which the env reaches after
-    ceil(59 / 4) = 15 policy steps; the hand lifts nothing, so no scissors success."""
+    ceil(59 / 4) = 15 policy steps; the hand lifts nothing, so no scissors success.
+
+    128 episodes, the default evaluation size of training: a CPU run of that size once hung in
+    XLA's CPU thread pool (README "Determinism": batched LAPACK factorisations deadlocked on 2
+    cores); this run finishing is the test that it no longer does."""
     from stages.common.artifacts import read_json
     from stages.evaluate.cli import main
 
     out = tmp_path / "evaluation.json"
     res = CliRunner().invoke(main, [str(pair / "reference.npz"), "--policy", str(trained / "policy.npz"),
-                                    "--num-episodes", "3", "--out", str(out), "--seed", "1"])
+                                    "--num-episodes", "128", "--out", str(out), "--seed", "1"])
     assert res.exit_code == 0, res.output
     rep = read_json(out, "evaluation")
     d = rep.data
-    assert d["num_episodes"] == 3 and d["episode_length_steps"] == [15, 15, 15]
-    assert d["ends"]["demo_end_or_time_limit"] == 3 and d["episode_termination"] == ["", "", ""]
-    assert d["success_rate"] == 0.0 and d["episode_success"] == [False] * 3
+    assert d["num_episodes"] == 128 and d["episode_length_steps"] == [15] * 128
+    assert d["ends"]["demo_end_or_time_limit"] == 128 and d["episode_termination"] == [""] * 128
+    assert d["success_rate"] == 0.0 and d["episode_success"] == [False] * 128
     # the reference lifts the object 0.1 m over its 60 frames (reference_helpers) while the object
     # rests on the table: at policy step k the error is about 0.1 min(4k, 59) / 59, mean 0.054 m
     lift = np.mean([0.1 * min(4 * k, 59) / 59 for k in range(1, 16)])

@@ -46,8 +46,8 @@ def atomic_compilation_cache() -> None:
     it, then renamed into place. JAX writes the entry's file in place, so a process killed while
     writing one (the interrupt tests kill training mid-compile), or a second process reading it
     meanwhile (the tests' two workers share one cache), could leave or read a truncated
-    executable. (Not the cause of the segmentation fault in ``get_executable_and_time`` seen in
-    test_chain_continues_exactly: that recurred with a fresh cache and whole entries.) Only where
+    executable. (Not the cause of the segmentation faults in XLA's executable serialisation and
+    deserialisation seen in the third training run of one test process: tests/train_helpers.py.) Only where
     eviction is off (JAX's default, which then takes no lock) and the cache is a local folder;
     elsewhere JAX's own ``put`` runs."""
     try:

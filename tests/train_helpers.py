@@ -1,0 +1,69 @@
+"""The toy training run shared by tests/test_train.py and tests/test_train_brax.py: the pair (the
+skeleton test hand with the scissors, a still reference), its PPO and env override files, and
+regrind-train run in a process of its own, as a user runs it.
+
+One training per process: the runs of a test compile the same programs, which a later process
+loads from the persistent compilation cache (tests/conftest.py), about 4 times faster than
+compiling them again. (Within one process the same training traces to slightly different
+modules, so a second in-process run compiles everything again; and the third in-process run of
+one test worker crashed it three times out of three, a segmentation fault in XLA's executable
+(de)serialisation, which no run in a process of its own has shown.)
+"""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+from reference_helpers import write_still_reference
+
+REPO = Path(__file__).resolve().parents[1]
+TASK = "scissors"
+HAND = Path(__file__).parent / "assets" / "skeleton_hand" / "hand.yaml"  # name: skeleton, 45 joints
+ACTIONS = 6 + 45  # the wrist's 6 + one per hand joint
+
+# 4 evaluation envs: an evaluation of the default 128 takes about 100 s on 2 CPU cores (the
+# default size's CPU run is tests/test_train.py::test_evaluate_policy_report's)
+TINY = """num_timesteps: 64
+num_envs: 4
+unroll_length: 4
+batch_size: 4
+num_minibatches: 2
+num_updates_per_batch: 1
+num_evals: 2
+num_eval_envs: 4
+policy_hidden_layer_sizes: [16, 16]
+value_hidden_layer_sizes: [16, 16]
+"""
+
+
+def make_pair(d: Path) -> Path:
+    """The scene, a 60-frame still reference and the override files in ``d``."""
+    from stages.common.models.scene import build_scene
+
+    scene = build_scene(TASK, HAND, visual=False)
+    scene.write(d / "scene.xml")
+    _, meta = write_still_reference(d / "reference.npz", scene, T=60)
+    # recorded as retarget records a hand given by path, relative to the checkout
+    assert (meta["hand"], meta["hand_yaml"]) == ("skeleton", "tests/assets/skeleton_hand/hand.yaml")
+    (d / "tiny.yaml").write_text(TINY)
+    # an env override file in place of the pair's training recipe: object support on (its code
+    # path trains here), the default 0.15 m termination, so the evaluation runs every episode of
+    # the lifted test reference to its end
+    (d / "env.yaml").write_text("support:\n  enabled: true\ntermination:\n  keypoint_error: 0.15\n")
+    return d
+
+
+def train_args(pair: Path, out: Path, *extra) -> list[str]:
+    return [str(pair / "reference.npz"), "--out", str(out), "--ppo-config", str(pair / "tiny.yaml"),
+            "--env-config", str(pair / "env.yaml"), "--seed", "0", *map(str, extra)]
+
+
+def run_train(pair: Path, out: Path, *extra, timeout: float = 1200):
+    """regrind-train in a process of its own: ``exit_code`` and ``output`` (stdout and stderr
+    together), as click's CliRunner gives them."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH")) if p))
+    res = subprocess.run([sys.executable, "-m", "stages.train.cli", *train_args(pair, out, *extra)], cwd=REPO,
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=timeout)
+    return SimpleNamespace(exit_code=res.returncode, output=res.stdout)
