@@ -2,12 +2,12 @@
 the bundle's header, metrics and plot; the numpy actor against brax's own inference; the params
 round trip; a chain link continuing exactly (the same parameters, optimiser state, env states and
 metrics as one uninterrupted run); the params-only resume of a bundle without its training state;
-bad input as one line; regrind-evaluate of the toy policy at the default evaluation size. The
-PPO loop against brax's own ppo.train: tests/test_train_brax.py.
+bad input as one line; regrind-evaluate of the toy policy. The PPO loop against brax's own
+ppo.train: tests/test_train_brax.py.
 
 One training run (4 envs, 2 iterations of 32 transitions, 16-unit networks; tests/train_helpers.py)
-is shared by the module; the resumed link and the uninterrupted run of both links, each in a
-process of its own, load its compiled training step and evaluation from JAX's persistent cache.
+is shared by the module; it, the resumed link and the uninterrupted run of both links each run in
+a process of their own, as does the evaluation.
 Learning itself is measured on a GPU (README, Training).
 
 The hand is the skeleton test hand, given by the path to its hand.yaml (it lives outside
@@ -22,7 +22,7 @@ import jax
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from train_helpers import ACTIONS, HAND, TASK, make_pair, run_train, train_args
+from train_helpers import ACTIONS, HAND, TASK, make_pair, run_stage, run_train, train_args
 
 pytestmark = [pytest.mark.slow, pytest.mark.mjx]
 
@@ -32,9 +32,9 @@ def pair(tmp_path_factory):
     return make_pair(tmp_path_factory.mktemp("train"))
 
 
-def _train(pair, out, *extra):
+def _train(pair, out, *extra, ppo="tiny.yaml"):
     """A training run (compiles, or loads from the cache): in a process of its own."""
-    return run_train(pair, out, *extra)
+    return run_train(pair, out, *extra, ppo=ppo)
 
 
 def _train_here(pair, out, *extra):
@@ -79,7 +79,8 @@ def chain(pair, trained):
     """The toy run's second link (the toy run is the first): --continue into a new folder from the
     toy run's bundle (--resume) with twice the budget, so one more iteration, evaluated on 4 envs."""
     out = pair / "chain"
-    res = _train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128")
+    res = _train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128",
+                 ppo="tiny_eval4.yaml")
     assert res.exit_code == 0, res.output
     assert "continuing exactly at step 64" in res.output
     return out
@@ -156,7 +157,7 @@ def test_chain_continues_exactly(pair, trained, chain):
     from stages.common.policy import read_policy
 
     whole = pair / "whole"
-    res = _train(pair, whole, "--num-timesteps", "128", "--num-evals", "3")
+    res = _train(pair, whole, "--num-timesteps", "128", "--num-evals", "3", ppo="tiny_eval4.yaml")
     assert res.exit_code == 0, res.output
     a, b = read_policy(whole / "policy.npz"), read_policy(chain / "policy.npz")
     assert a.meta["env_steps"] == b.meta["env_steps"] == 128
@@ -227,23 +228,19 @@ def test_bad_input_is_one_line(pair, trained, tmp_path):
 def test_evaluate_policy_report(pair, trained, tmp_path):
     """regrind-evaluate with the toy policy on the test reference (60 frames at 120 Hz, the object
     lifted along a line): every episode runs to the demo's end, which the env reaches after
-    ceil(59 / 4) = 15 policy steps; the hand lifts nothing, so no scissors success.
-
-    128 episodes, the default evaluation size of training: a CPU run of that size once hung in
-    XLA's CPU thread pool (README "Determinism": batched LAPACK factorisations deadlocked on 2
-    cores); this run finishing is the test that it no longer does."""
+    ceil(59 / 4) = 15 policy steps; the hand lifts nothing, so no scissors success. In a process
+    of its own, as the trainings (tests/train_helpers.py)."""
     from stages.common.artifacts import read_json
-    from stages.evaluate.cli import main
 
     out = tmp_path / "evaluation.json"
-    res = CliRunner().invoke(main, [str(pair / "reference.npz"), "--policy", str(trained / "policy.npz"),
-                                    "--num-episodes", "128", "--out", str(out), "--seed", "1"])
+    res = run_stage("stages.evaluate.cli", [pair / "reference.npz", "--policy", trained / "policy.npz",
+                                            "--num-episodes", "3", "--out", out, "--seed", "1"])
     assert res.exit_code == 0, res.output
     rep = read_json(out, "evaluation")
     d = rep.data
-    assert d["num_episodes"] == 128 and d["episode_length_steps"] == [15] * 128
-    assert d["ends"]["demo_end_or_time_limit"] == 128 and d["episode_termination"] == [""] * 128
-    assert d["success_rate"] == 0.0 and d["episode_success"] == [False] * 128
+    assert d["num_episodes"] == 3 and d["episode_length_steps"] == [15, 15, 15]
+    assert d["ends"]["demo_end_or_time_limit"] == 3 and d["episode_termination"] == ["", "", ""]
+    assert d["success_rate"] == 0.0 and d["episode_success"] == [False] * 3
     # the reference lifts the object 0.1 m over its 60 frames (reference_helpers) while the object
     # rests on the table: at policy step k the error is about 0.1 min(4k, 59) / 59, mean 0.054 m
     lift = np.mean([0.1 * min(4 * k, 59) / 59 for k in range(1, 16)])
@@ -253,6 +250,8 @@ def test_evaluate_policy_report(pair, trained, tmp_path):
     assert rep.meta["policy"].endswith("policy.npz") and rep.meta["settings"] == "evaluation"
     assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
     # one of --policy / --zero-residual
+    from stages.evaluate.cli import main
+
     res = CliRunner().invoke(main, [str(pair / "reference.npz"), "--out", str(tmp_path / "e2.json")])
     assert res.exit_code == 2 and "--zero-residual" in res.output
 

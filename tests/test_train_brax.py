@@ -17,7 +17,8 @@ pytestmark = [pytest.mark.slow, pytest.mark.mjx]
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     pair = make_pair(tmp_path_factory.mktemp("train_brax"))
-    res = run_train(pair, pair / "policy")
+    # (evaluating 4 envs: which envs are evaluated changes neither training nor its keys)
+    res = run_train(pair, pair / "policy", ppo="tiny_eval4.yaml")
     assert res.exit_code == 0, res.output
     return pair / "policy"
 

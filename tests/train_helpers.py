@@ -2,12 +2,13 @@
 skeleton test hand with the scissors, a still reference), its PPO and env override files, and
 regrind-train run in a process of its own, as a user runs it.
 
-One training per process: the runs of a test compile the same programs, which a later process
-loads from the persistent compilation cache (tests/conftest.py), about 4 times faster than
-compiling them again. (Within one process the same training traces to slightly different
-modules, so a second in-process run compiles everything again; and the third in-process run of
-one test worker crashed it three times out of three, a segmentation fault in XLA's executable
-(de)serialisation, which no run in a process of its own has shown.)
+One training per process, as users run it: the third in-process training of one test worker
+crashed it three times out of three (a segmentation fault in XLA's executable (de)serialisation),
+which no run in a process of its own has shown. A process that runs the same command as an earlier
+one (a rerun of the tests on a machine) loads its programs from the persistent
+compilation cache (tests/conftest.py), about 4 times faster than compiling them; the modules JAX
+lowers depend on what the process traced before (the same training run again in one process, or
+a resumed run, deduplicates its helper functions differently), so other runs compile again.
 """
 
 import os
@@ -23,8 +24,9 @@ TASK = "scissors"
 HAND = Path(__file__).parent / "assets" / "skeleton_hand" / "hand.yaml"  # name: skeleton, 45 joints
 ACTIONS = 6 + 45  # the wrist's 6 + one per hand joint
 
-# 4 evaluation envs: an evaluation of the default 128 takes about 100 s on 2 CPU cores (the
-# default size's CPU run is tests/test_train.py::test_evaluate_policy_report's)
+# num_eval_envs at its default (128): a CPU run with the default evaluation size once hung in
+# XLA's CPU thread pool (README "Determinism": batched LAPACK factorisations deadlocked on 2
+# cores); the toy run finishing is the test that it no longer does
 TINY = """num_timesteps: 64
 num_envs: 4
 unroll_length: 4
@@ -32,7 +34,7 @@ batch_size: 4
 num_minibatches: 2
 num_updates_per_batch: 1
 num_evals: 2
-num_eval_envs: 4
+num_eval_envs: 128
 policy_hidden_layer_sizes: [16, 16]
 value_hidden_layer_sizes: [16, 16]
 """
@@ -48,6 +50,9 @@ def make_pair(d: Path) -> Path:
     # recorded as retarget records a hand given by path, relative to the checkout
     assert (meta["hand"], meta["hand_yaml"]) == ("skeleton", "tests/assets/skeleton_hand/hand.yaml")
     (d / "tiny.yaml").write_text(TINY)
+    # the same with 4 evaluation envs (the chain's runs): an evaluation of 128 takes about 100 s on
+    # 2 CPU cores, and which envs are evaluated changes neither training nor the evaluator's keys
+    (d / "tiny_eval4.yaml").write_text(TINY.replace("num_eval_envs: 128", "num_eval_envs: 4"))
     # an env override file in place of the pair's training recipe: object support on (its code
     # path trains here), the default 0.15 m termination, so the evaluation runs every episode of
     # the lifted test reference to its end
@@ -55,15 +60,20 @@ def make_pair(d: Path) -> Path:
     return d
 
 
-def train_args(pair: Path, out: Path, *extra) -> list[str]:
-    return [str(pair / "reference.npz"), "--out", str(out), "--ppo-config", str(pair / "tiny.yaml"),
+def train_args(pair: Path, out: Path, *extra, ppo: str = "tiny.yaml") -> list[str]:
+    return [str(pair / "reference.npz"), "--out", str(out), "--ppo-config", str(pair / ppo),
             "--env-config", str(pair / "env.yaml"), "--seed", "0", *map(str, extra)]
 
 
-def run_train(pair: Path, out: Path, *extra, timeout: float = 1200):
-    """regrind-train in a process of its own: ``exit_code`` and ``output`` (stdout and stderr
-    together), as click's CliRunner gives them."""
+def run_stage(module: str, args, timeout: float = 1200):
+    """``python -m <module> args`` in a process of its own: ``exit_code`` and ``output`` (stdout and
+    stderr together), as click's CliRunner gives them."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH")) if p))
-    res = subprocess.run([sys.executable, "-m", "stages.train.cli", *train_args(pair, out, *extra)], cwd=REPO,
-                         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=timeout)
+    res = subprocess.run([sys.executable, "-m", module, *map(str, args)], cwd=REPO, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=timeout)
     return SimpleNamespace(exit_code=res.returncode, output=res.stdout)
+
+
+def run_train(pair: Path, out: Path, *extra, ppo: str = "tiny.yaml"):
+    """regrind-train in a process of its own (`run_stage`)."""
+    return run_stage("stages.train.cli", train_args(pair, out, *extra, ppo=ppo))
