@@ -32,11 +32,6 @@ def pair(tmp_path_factory):
     return make_pair(tmp_path_factory.mktemp("train"))
 
 
-def _train(pair, out, *extra, ppo="tiny.yaml"):
-    """A training run (compiles, or loads from the cache): in a process of its own."""
-    return run_train(pair, out, *extra, ppo=ppo)
-
-
 def _train_here(pair, out, *extra):
     """A run that stops before it compiles anything (an error, nothing left to train): here."""
     from stages.train.cli import main
@@ -46,7 +41,7 @@ def _train_here(pair, out, *extra):
 
 @pytest.fixture(scope="module")
 def trained(pair):
-    res = _train(pair, pair / "policy")
+    res = run_train(pair, pair / "policy")
     assert res.exit_code == 0, res.output
     return pair / "policy"
 
@@ -79,8 +74,8 @@ def chain(pair, trained):
     """The toy run's second link (the toy run is the first): --continue into a new folder from the
     toy run's bundle (--resume) with twice the budget, so one more iteration, evaluated on 4 envs."""
     out = pair / "chain"
-    res = _train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128",
-                 ppo="tiny_eval4.yaml")
+    res = run_train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128",
+                    ppo="tiny_eval4.yaml")
     assert res.exit_code == 0, res.output
     assert "continuing exactly at step 64" in res.output
     return out
@@ -157,7 +152,7 @@ def test_chain_continues_exactly(pair, trained, chain):
     from stages.common.policy import read_policy
 
     whole = pair / "whole"
-    res = _train(pair, whole, "--num-timesteps", "128", "--num-evals", "3", ppo="tiny_eval4.yaml")
+    res = run_train(pair, whole, "--num-timesteps", "128", "--num-evals", "3", ppo="tiny_eval4.yaml")
     assert res.exit_code == 0, res.output
     a, b = read_policy(whole / "policy.npz"), read_policy(chain / "policy.npz")
     assert a.meta["env_steps"] == b.meta["env_steps"] == 128

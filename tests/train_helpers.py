@@ -11,15 +11,13 @@ lowers depend on what the process traced before (the same training run again in 
 a resumed run, deduplicates its helper functions differently), so other runs compile again.
 """
 
-import os
-import subprocess
 import sys
 from pathlib import Path
 from types import SimpleNamespace
 
+from interrupt_helpers import run_killed
 from reference_helpers import write_still_reference
 
-REPO = Path(__file__).resolve().parents[1]
 TASK = "scissors"
 HAND = Path(__file__).parent / "assets" / "skeleton_hand" / "hand.yaml"  # name: skeleton, 45 joints
 ACTIONS = 6 + 45  # the wrist's 6 + one per hand joint
@@ -66,12 +64,10 @@ def train_args(pair: Path, out: Path, *extra, ppo: str = "tiny.yaml") -> list[st
 
 
 def run_stage(module: str, args, timeout: float = 1200):
-    """``python -m <module> args`` in a process of its own: ``exit_code`` and ``output`` (stdout and
-    stderr together), as click's CliRunner gives them."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH")) if p))
-    res = subprocess.run([sys.executable, "-m", module, *map(str, args)], cwd=REPO, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=timeout)
-    return SimpleNamespace(exit_code=res.returncode, output=res.stdout)
+    """``python -m <module> args`` in a process of its own (`interrupt_helpers.run_killed`, not
+    signalled): ``exit_code`` and ``output`` (stdout, then stderr), as click's CliRunner gives them."""
+    res = run_killed([sys.executable, "-m", module, *args], timeout=timeout)
+    return SimpleNamespace(exit_code=res.returncode, output=res.stdout + res.stderr)
 
 
 def run_train(pair: Path, out: Path, *extra, ppo: str = "tiny.yaml"):
