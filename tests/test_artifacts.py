@@ -322,7 +322,7 @@ def _interrupted_at_every_call(folder, write, reset, old, new):
     n, seen = 0, set()
     while True:
         n += 1
-        count = [0]
+        count, swallowed = [0], []
 
         def profile(frame, event, arg, n=n, count=count):
             if event in ("call", "c_call"):
@@ -331,17 +331,30 @@ def _interrupted_at_every_call(folder, write, reset, old, new):
                     sys.setprofile(None)
                     raise KeyboardInterrupt
 
+        def hook(unraisable, prev=sys.unraisablehook):
+            # raised in a finaliser (a generator the garbage collector closes), which Python ignores
+            if isinstance(unraisable.exc_value, KeyboardInterrupt):
+                swallowed.append(n)
+            else:
+                prev(unraisable)
+
+        prev_hook, sys.unraisablehook = sys.unraisablehook, hook
         sys.setprofile(profile)
         try:
             try:
                 write()
             finally:
                 sys.setprofile(None)
+                sys.unraisablehook = prev_hook
             interrupted = False
         except KeyboardInterrupt:
             interrupted = True
         now = _tree(folder)
         assert now in (old, new), (n, sorted(now))
+        if swallowed:  # that run went on to the end: it wrote the new version
+            assert now == new, n
+            reset()
+            continue
         if not interrupted:
             return n - 1, seen
         seen.add("new" if now == new else "old")

@@ -43,6 +43,7 @@ class _Calls:
         self.at, self.n, self.first_write, self.renames = at, 0, None, []
         self.main = None  # click's outermost invoke frame while it runs; False once it returned
         self.fired = False
+        self.swallowed = False  # the KeyboardInterrupt was raised in a finaliser, which Python ignores
 
     def __call__(self, frame, event, arg):
         if self.main is False:
@@ -69,12 +70,24 @@ class _Calls:
 
 
 def _traced(cli, args, calls):
-    prev = sys.getprofile()
+    """Invoke ``cli`` under the profile function ``calls``. An interrupt that lands in a finaliser
+    (a generator closed by the garbage collector, a ``__del__``) is printed and ignored by Python,
+    as a real Ctrl-C there would be: such a run goes on, and ``calls.swallowed`` says so."""
+    prev, prev_hook = sys.getprofile(), sys.unraisablehook
+
+    def hook(unraisable):
+        if calls.fired and isinstance(unraisable.exc_value, KeyboardInterrupt):
+            calls.swallowed = True
+        else:
+            prev_hook(unraisable)
+
+    sys.unraisablehook = hook
     sys.setprofile(calls)
     try:
         return CliRunner().invoke(cli, [str(a) for a in args])
     finally:
         sys.setprofile(prev)
+        sys.unraisablehook = prev_hook
 
 
 def _files(folder):
@@ -142,10 +155,14 @@ def interrupt_everywhere(cli, args, out_dir, old_files, old, new, before, after)
     points = _points(calls, before, after)
     fired = 0
     for at in points:
-        _restore(out_dir, old_files)
-        c = _Calls(at)
-        r = _traced(cli, args, c)
-        now = _digests(out_dir)
+        for shift in range(8):  # an interrupt Python ignored (in a finaliser): the run must finish; the next call
+            _restore(out_dir, old_files)
+            c = _Calls(at + shift)
+            r = _traced(cli, args, c)
+            now = _digests(out_dir)
+            if not c.swallowed:
+                break
+            assert r.exit_code == 0 and now == new, (at + shift, r.output)
         if not c.fired:  # (a run may make a few calls fewer than the counted one)
             assert r.exit_code == 0 and now == new, (at, r.output)
             continue
