@@ -331,10 +331,10 @@ def _interrupted_at_every_call(folder, write, reset, old, new):
                     sys.setprofile(None)
                     raise KeyboardInterrupt
 
-        def hook(unraisable, prev=sys.unraisablehook):
+        def hook(unraisable, prev=sys.unraisablehook, swallowed=swallowed):
             # raised in a finaliser (a generator the garbage collector closes), which Python ignores
             if isinstance(unraisable.exc_value, KeyboardInterrupt):
-                swallowed.append(n)
+                swallowed.append(True)
             else:
                 prev(unraisable)
 
