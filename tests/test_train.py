@@ -74,8 +74,7 @@ def chain(pair, trained):
     """The toy run's second link (the toy run is the first): --continue into a new folder from the
     toy run's bundle (--resume) with twice the budget, so one more iteration, evaluated on 4 envs."""
     out = pair / "chain"
-    res = run_train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128",
-                    ppo="tiny_eval4.yaml")
+    res = run_train(pair, out, "--continue", "--resume", str(trained / "policy.npz"), "--num-timesteps", "128")
     assert res.exit_code == 0, res.output
     assert "continuing exactly at step 64" in res.output
     return out
@@ -152,7 +151,7 @@ def test_chain_continues_exactly(pair, trained, chain):
     from stages.common.policy import read_policy
 
     whole = pair / "whole"
-    res = run_train(pair, whole, "--num-timesteps", "128", "--num-evals", "3", ppo="tiny_eval4.yaml")
+    res = run_train(pair, whole, "--num-timesteps", "128", "--num-evals", "3")
     assert res.exit_code == 0, res.output
     a, b = read_policy(whole / "policy.npz"), read_policy(chain / "policy.npz")
     assert a.meta["env_steps"] == b.meta["env_steps"] == 128

@@ -1,24 +1,25 @@
 """stages/train/ppo.py (our PPO loop, which checkpoints and resumes exactly) against brax's own
-ppo.train as the independent reference: the same seed, config and env train the same parameters,
-with the toy run's settings (tests/train_helpers.py) and with the pair recipes' adaptive-KL learning
-rate and training-episode metrics. The toy run's bundle, trained by regrind-train in a process of
-its own, gives the settings (and its parameters, the plain case's result); brax's ppo.train and
-the adaptive case's loop run here.
+ppo.train as the independent reference: the same seed, config and env train the same parameters
+and log the same training-episode means at the same steps. The settings are the toy run's
+(tests/train_helpers.py) with the pair recipes' adaptive-KL learning rate and training-episode
+metrics on (their code paths include the constant learning rate's); regrind-train runs in a
+process of its own, brax's ppo.train here.
 """
+
+import json
 
 import jax
 import numpy as np
 import pytest
-from train_helpers import HAND, TASK, make_pair, run_train
+from train_helpers import HAND, TASK, TINY, make_pair, run_train
 
 pytestmark = [pytest.mark.slow, pytest.mark.mjx]
-
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     pair = make_pair(tmp_path_factory.mktemp("train_brax"))
-    # (evaluating 4 envs: which envs are evaluated changes neither training nor its keys)
-    res = run_train(pair, pair / "policy", ppo="tiny_eval4.yaml")
+    (pair / "tiny_adaptive.yaml").write_text(TINY + "learning_rate_schedule: ADAPTIVE_KL\nlog_training_metrics: true\n")
+    res = run_train(pair, pair / "policy", ppo="tiny_adaptive.yaml")
     assert res.exit_code == 0, res.output
     return pair / "policy"
 
@@ -42,7 +43,8 @@ def _brax_reference(trained, **over):
     jax_compat.install()
     keys = ("num_timesteps", "num_envs", "unroll_length", "batch_size", "num_minibatches", "num_updates_per_batch",
             "learning_rate", "entropy_cost", "discounting", "gae_lambda", "clipping_epsilon", "max_grad_norm",
-            "reward_scaling", "normalize_observations", "num_evals", "learning_rate_schedule", "desired_kl")
+            "reward_scaling", "normalize_observations", "num_evals", "learning_rate_schedule", "desired_kl",
+            "log_training_metrics")
     kw = dict({k: ppo[k] for k in keys}, wrap_env_fn=wrap_for_training, episode_length=env.episode_steps,
               network_factory=make_network_factory(b.network), seed=0, **over)
     rows = []
@@ -60,30 +62,19 @@ def _assert_same_params(got, want):
 
 
 def test_loop_matches_brax_ppo(trained):
-    """stages/train/ppo.py against brax's own ppo.train as an independent reference: the same
-    seed, config and env (the toy run's, from its bundle) train the same parameters in its two
-    iterations (brax without its evaluations, which train nothing)."""
-    params, _, _, _, _, b = _brax_reference(trained)
+    """regrind-train's toy run (its bundle and metrics.jsonl) against brax's ppo.train with the
+    same seed, config and env (from the bundle; brax without its evaluations, which train
+    nothing): the same parameters after the two iterations, and the same training-episode means
+    (the adaptive learning rate's KL among them) at the same steps."""
+    params, brax_rows, _, _, kw, b = _brax_reference(trained)
+    assert kw["learning_rate_schedule"] == "ADAPTIVE_KL" and kw["log_training_metrics"] is True
     _assert_same_params(b.params, params)
 
-
-def test_loop_matches_brax_ppo_adaptive_kl_and_episode_metrics(trained):
-    """The same with the pair recipes' adaptive-KL learning rate and training-episode metrics on:
-    the same parameters and the same training-episode means at the same steps as brax's."""
-    from stages.train import ppo
-
-    over = dict(learning_rate_schedule="ADAPTIVE_KL", log_training_metrics=True)
-    want, brax_rows, env, eval_env, kw, _ = _brax_reference(trained, **over)
-    rows = []
-    got, _ = ppo.train(env, eval_env, num_eval_envs=4, deterministic_eval=True,
-                       progress_fn=lambda s, m: rows.append((s, m)), **kw)
-    _assert_same_params(got, want)
-
-    def episodes(rs):
-        return [(s, {k: float(v) for k, v in m.items() if k != "episode/sps"}) for s, m in rs if "episode/sps" in m]
-
-    ours, theirs = episodes(rows), episodes(brax_rows)
+    rows = [json.loads(line) for line in (trained / "metrics.jsonl").read_text().splitlines()]
+    ours = [(r["env_steps"], {k: v for k, v in r.items() if k.startswith("episode/") and k != "episode/sps"})
+            for r in rows if "episode/sps" in r]
+    theirs = [(s, {k: float(v) for k, v in m.items() if k != "episode/sps"}) for s, m in brax_rows if "episode/sps" in m]
     assert [s for s, _ in ours] == [s for s, _ in theirs] == [32, 64]
     assert "episode/length" in ours[-1][1] and "episode/kl_mean" in ours[-1][1]
-    for (_, a), (_, b) in zip(ours, theirs, strict=True):
-        assert sorted(a) == sorted(b) and all(a[k] == pytest.approx(b[k], rel=1e-5, abs=1e-7) for k in a), (a, b)
+    for (_, a), (_, c) in zip(ours, theirs, strict=True):
+        assert sorted(a) == sorted(c) and all(a[k] == pytest.approx(c[k], rel=1e-5, abs=1e-7) for k in a), (a, c)

@@ -22,9 +22,11 @@ TASK = "scissors"
 HAND = Path(__file__).parent / "assets" / "skeleton_hand" / "hand.yaml"  # name: skeleton, 45 joints
 ACTIONS = 6 + 45  # the wrist's 6 + one per hand joint
 
-# num_eval_envs at its default (128): a CPU run with the default evaluation size once hung in
-# XLA's CPU thread pool (README "Determinism": batched LAPACK factorisations deadlocked on 2
-# cores); the toy run finishing is the test that it no longer does
+# 4 evaluation envs, not the default 128: an evaluation of 128 takes about 100 s on 2 CPU cores,
+# and which envs are evaluated changes neither training nor the evaluator's keys. (The default
+# size once hung a CPU run in XLA's thread pool, README "Determinism": its regression is
+# test_bad_input's test_batched_cholesky_side_by_side_does_not_deadlock_on_two_cpus, which hangs
+# without the fix.)
 TINY = """num_timesteps: 64
 num_envs: 4
 unroll_length: 4
@@ -32,7 +34,7 @@ batch_size: 4
 num_minibatches: 2
 num_updates_per_batch: 1
 num_evals: 2
-num_eval_envs: 128
+num_eval_envs: 4
 policy_hidden_layer_sizes: [16, 16]
 value_hidden_layer_sizes: [16, 16]
 """
@@ -48,9 +50,6 @@ def make_pair(d: Path) -> Path:
     # recorded as retarget records a hand given by path, relative to the checkout
     assert (meta["hand"], meta["hand_yaml"]) == ("skeleton", "tests/assets/skeleton_hand/hand.yaml")
     (d / "tiny.yaml").write_text(TINY)
-    # the same with 4 evaluation envs (the chain's runs): an evaluation of 128 takes about 100 s on
-    # 2 CPU cores, and which envs are evaluated changes neither training nor the evaluator's keys
-    (d / "tiny_eval4.yaml").write_text(TINY.replace("num_eval_envs: 128", "num_eval_envs: 4"))
     # an env override file in place of the pair's training recipe: object support on (its code
     # path trains here), the default 0.15 m termination, so the evaluation runs every episode of
     # the lifted test reference to its end
