@@ -336,6 +336,13 @@ def test_regrind_scene_cli(tmp_path):
     text = (tmp_path / "p.xml").read_text()
     assert "file=" not in text
     assert mujoco.MjModel.from_xml_string(text).nq == scene("scissors", "wuji").nq
+    # --force replaces a scene whose provenance header (every mesh file's hash) fills the first
+    # 4 KB, where the file's kind was looked for: WUJI's visual scene
+    w = tmp_path / "w.xml"
+    for extra in ([], ["--force"]):
+        r = CliRunner().invoke(main, ["--task", "scissors", "--hand", "wuji", "--out", str(w), *extra])
+        assert r.exit_code == 0, r.output
+    assert w.read_bytes().index(b"<mujoco") > 4096
 
 
 def test_cli_help_keeps_the_example_lines():

@@ -508,6 +508,10 @@ def _file_kind(path: Path) -> str | None:
         return "mp4"
     if b"<mujoco" in head:
         return "mjcf"
+    if head.lstrip().startswith(b"<"):  # XML whose comments fill the first block (a scene's provenance
+        with open(path, "rb") as f:     # header lists every mesh file it was built from: WUJI's is 5 KB)
+            if b"<mujoco" in f.read(1 << 20):
+                return "mjcf"
     container = _container_of(path)
     return _kind_of(path, container) if container else None
 
