@@ -77,9 +77,12 @@ def test_skeleton_hand_recovers_the_demo_within_1mm(skeleton):
     # ground truth is penetration-free
     sm.forward(q[0])
     assert sm.contacts().max_penetration == 0.0
-    # lambda ||q_t - q_{t-1}||^2 makes the solution lag a moving target by ~ lambda * velocity:
-    # with lambda = 1e-4 the skeleton tracks within 1 mm; the default (1e-3) within 2 mm
-    res = run_skeleton(skeleton, kp, kp21, RetargetConfig(smooth_weight=1e-4))
+    # lambda ||q_t - q_{t-1}||^2 makes the solution lag a moving target by ~ lambda * velocity, and
+    # mu ||q_t - 2 q_{t-1} + q_{t-2}||^2 pulls it towards the constant-velocity prediction: with
+    # lambda = 1e-4 and mu = 0 the skeleton tracks within 1 mm; the defaults (1e-3; mu 1 on the
+    # wrist, 0.01 on the joints, whose fingers swing 0.35 rad at 1 Hz here) within 2 mm
+    res = run_skeleton(skeleton, kp, kp21, RetargetConfig(smooth_weight=1e-4, wrist_accel_weight=0.0,
+                                                          joint_accel_weight=0.0))
     err = np.linalg.norm(res.robot_keypoints - kp, axis=-1)
     assert err.max() < 1e-3, err.max(axis=1)
     assert res.penetration.max() <= 2e-3

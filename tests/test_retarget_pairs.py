@@ -152,7 +152,9 @@ def depth_deficit(res, inp, hand) -> tuple[float, float]:
 def test_contact_onsets_are_approached_smoothly(motions):
     """LEAP scissors from before the fingers reach the rings: with the contacts approached ahead of
     their onsets and released gradually the palm moves about as fast as the human hand; an abrupt
-    onset (no lead, a 1-frame ramp, no release) is the jolt this replaced."""
+    onset (no lead, a 1-frame ramp, no release) is the jolt this replaced. The schedules are
+    compared without the acceleration terms (which smooth an abrupt onset too); the default, with
+    them, is smoother still."""
     m = motions["scissors"]
     t1 = m.phases["approach"][1]
     demo = demo_of(m, t1 - 1.0, t1 + 0.3)
@@ -164,17 +166,20 @@ def test_contact_onsets_are_approached_smoothly(motions):
     hr, hp = wrist_frame(inp.human_keypoints21)
     human_w, human_v = speeds(hp, Rotation.from_matrix(hr).as_quat()[:, [3, 0, 1, 2]])
     out = {}
-    for name, kw in (("smooth", {}), ("abrupt", dict(contact_lead=0, contact_ramp=1, contact_release=0))):
+    plain = dict(wrist_accel_weight=0.0, joint_accel_weight=0.0)
+    for name, kw in (("smooth", plain), ("abrupt", dict(plain, contact_lead=0, contact_ramp=1, contact_release=0)),
+                     ("default", {})):
         res = run_method("interaction-mesh", model, scene.cfg, inp, replace(RetargetConfig(), **kw))
         assert res.contact_mask[0].sum() < res.contact_mask.any(0).sum()  # onsets inside the slice
         out[name] = speeds(res.wrist_pos, res.wrist_quat)
     print({k: (round(float(w.max()), 2), round(float(v.max()), 2)) for k, (w, v) in out.items()},
           "human", round(float(human_w.max()), 2), round(float(human_v.max()), 2))
-    # measured: smooth 1.9 rad/s, 0.44 m/s; abrupt 11.4 rad/s, 1.7 m/s; the human hand 0 rad/s,
-    # 0.27 m/s (the palm still turns to bring the fingers onto the rings)
+    # measured: smooth 1.9 rad/s, 0.44 m/s; abrupt 11.4 rad/s, 1.7 m/s; default 1.6 rad/s, 0.43 m/s; the human
+    # hand 0 rad/s, 0.27 m/s (the palm still turns to bring the fingers onto the rings)
     w, v = out["smooth"]
     assert w.max() <= 2.0 * human_w.max() + 3.0 and v.max() <= 2.0 * human_v.max() + 0.3
     assert out["abrupt"][0].max() > 3.0 * w.max() and out["abrupt"][1].max() > 2.0 * v.max()
+    assert out["default"][0].max() <= w.max() and out["default"][1].max() <= v.max() * 1.1
 
 
 @pytest.mark.slow

@@ -39,6 +39,8 @@ class RetargetConfig:
     iterations: int = 10
     smooth_weight: float = 1e-3          # lambda of lambda ||q_t - q_{t-1}||^2 [cost/(unit of q)^2]
     first_smooth_weight: float = 1e-7    # the first frame's pull towards its initial guess (null space only)
+    wrist_accel_weight: float = 1.0      # mu of mu ||q_t - 2 q_{t-1} + q_{t-2}||^2 over the wrist's 6 variables
+    joint_accel_weight: float = 0.01     # ... over the hand joints [cost/(unit of q)^2]
     object_weight: float = 1.0           # Laplacian weight of the object keypoint vertices
     topology_window: int = 13            # mesh edge weights = Delaunay adjacency averaged over this many
                                          # frames (mesh.smoothed_adjacency: no zigzag where an edge flickers)
@@ -291,7 +293,7 @@ class InteractionMeshRetargeter:
                     q_prev: np.ndarray | None, max_iter: int, contact_groups: list | None = None,
                     contact_scale: np.ndarray | None = None, mesh_weights: np.ndarray | None = None,
                     contact_targets: np.ndarray | None = None, contact_caps: np.ndarray | None = None,
-                    depth: DepthTask | None = None) -> FrameResult:
+                    depth: DepthTask | None = None, q_prev2: np.ndarray | None = None) -> FrameResult:
         """``contact_groups``: per keypoint its robot hand-geom indices when the keypoint is in
         contact this frame, else None (no contact term when None or all None); ``contact_scale``
         (K,) multiplies each keypoint's contact weight; ``contact_targets`` (K,) the distance asked of
@@ -307,6 +309,10 @@ class InteractionMeshRetargeter:
         lap = LaplacianTask(mesh, w)
         tasks = [lap, SmoothnessTask(q_init, cfg.first_smooth_weight) if q_prev is None
                  else SmoothnessTask(q_prev, cfg.smooth_weight)]
+        if q_prev is not None and q_prev2 is not None and (cfg.wrist_accel_weight > 0 or cfg.joint_accel_weight > 0):
+            mu = np.full(len(q_prev), cfg.joint_accel_weight)
+            mu[:6] = cfg.wrist_accel_weight
+            tasks.append(SmoothnessTask(2.0 * q_prev - q_prev2, mu))
         inc = [i for i, g in enumerate(contact_groups or []) if g is not None and len(g)]
         extra, contact = None, None
         q = np.clip(q_init, model.lower, model.upper)
@@ -475,7 +481,7 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
     frames = range(T) if progress is None else progress(range(T))
     out: list[FrameResult] = []
     kps, wpos, wquat, qpos = [], [], [], []
-    q_prev = None
+    q_prev = q_prev2 = None
     t_all = time.perf_counter()
     for t in frames:
         model.set_object(object_qpos[t, :3], object_qpos[t, 3:7], None if object_joint is None else object_joint[t])
@@ -505,9 +511,9 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
                                    term, scale_k[t], mesh_weights[t], targets, caps, depth)
         else:
             r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_prev, q_prev, cfg.iterations,
-                                   term, scale_k[t], mesh_weights[t], targets, caps, depth)
+                                   term, scale_k[t], mesh_weights[t], targets, caps, depth, q_prev2)
         out.append(r)
-        q_prev = r.q
+        q_prev2, q_prev = q_prev, r.q
         model.forward(r.q)
         kps.append(model.keypoints())
         p, qt = model.palm_pose()
