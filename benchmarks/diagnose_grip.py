@@ -197,12 +197,15 @@ def main() -> None:
     ap.add_argument("--wrist-bound", type=float, default=0.04, help="search bound on the wrist offset [m]")
     ap.add_argument("--finger-kp-scale", type=float, default=1.0,
                     help="finger servos' kp and kd times this (force limits unchanged)")
+    ap.add_argument("--seed", type=int, default=0, help="the search's seed")
     ap.add_argument("--out", type=Path, default=RESULTS / "diagnose_grip.json")
     args = ap.parse_args()
     doc = {"benchmark": "open-loop grip replays in plain MuJoCo (float64), reference PD targets + squeeze",
            "machine": platform.machine(), "mujoco": mujoco.__version__, "pairs": {}}
     if args.finger_kp_scale != 1.0:
         doc["finger_kp_scale"] = args.finger_kp_scale
+    if args.search:
+        doc["search_seed"] = args.seed
     print(f"{'pair':18s} {'squeeze':>8s} {'lead':>5s} {'gain mm':>8s} {'>3cm at':>8s} {'pickup':>7s} "
           f"{'err +0.5s mm':>12s}  forces before pickup [N]")
     for run in args.runs:
@@ -221,7 +224,7 @@ def main() -> None:
         entry = {"pickup_index": r.pickup, "rest_height_m": float(r.qref[0, r.obj_q + 2]),
                  "object_mass_kg": round(float(sum(r.m.body_mass[b] for b in r.obj_bodies)), 4), "replays": rows}
         if args.search:
-            entry["search"] = r.search(args.search, horizon=args.horizon, finger_bound=args.finger_bound,
+            entry["search"] = r.search(args.search, seed=args.seed, horizon=args.horizon, finger_bound=args.finger_bound,
                                        wrist_bound=args.wrist_bound)
             s = entry["search"]
             b = s["best_to_the_end"]
