@@ -450,3 +450,23 @@ def test_a_write_is_flushed_to_the_disk_before_its_rename(tmp_path, monkeypatch)
         tmp.write_text("{}")
         name = str(tmp)
     assert events == [("fsync", name), ("replace", str(tmp_path / "x.json")), ("fsync", str(tmp_path))]
+
+
+def test_force_replaces_an_xml_file_only_when_its_root_is_mujoco(tmp_path):
+    """An MJCF file is one whose root element is <mujoco>, after an optional BOM, XML declaration
+    and comments of any length (a scene's provenance comment: WUJI's fills 5 KB); a URDF with a
+    <mujoco> extension block, or one that only mentions <mujoco> in a comment, is not replaced."""
+    from stages.common.artifacts import check_output
+
+    mjcf = {"plain.xml": b'<mujoco model="x"/>',
+            "long_header.xml": b'<?xml version="1.0"?>\n<!-- ' + b"x" * 6000 + b" -->\n<mujoco>\n</mujoco>\n",
+            "bom.xml": b'\xef\xbb\xbf<!-- a -->\n<!-- b --><mujoco model="m">\n</mujoco>\n'}
+    other = {"urdf.xml": b'<robot name="r"><mujoco><compiler/></mujoco></robot>',
+             "comment.xml": b"<!-- <mujoco> -->\n<robot/>", "prefix.xml": b"<mujocox/>"}
+    for name, data in {**mjcf, **other}.items():
+        (tmp_path / name).write_bytes(data)
+    for name in mjcf:
+        check_output(tmp_path / name, True, ".xml")
+    for name in other:
+        with pytest.raises(InputError, match="not a file this stage writes; --force replaces only an MJCF scene file"):
+            check_output(tmp_path / name, True, ".xml")

@@ -163,6 +163,9 @@ def interrupt_everywhere(cli, args, out_dir, old_files, old, new, before, after)
             if not c.swallowed:
                 break
             assert r.exit_code == 0 and now == new, (at + shift, r.output)
+        else:
+            pytest.fail(f"the interrupts at calls {at}..{at + shift} all landed in finalisers")
+        at += shift
         if not c.fired:  # (a run may make a few calls fewer than the counted one)
             assert r.exit_code == 0 and now == new, (at, r.output)
             continue

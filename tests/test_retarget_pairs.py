@@ -179,7 +179,7 @@ def test_contact_onsets_are_approached_smoothly(motions):
     w, v = out["smooth"]
     assert w.max() <= 2.0 * human_w.max() + 3.0 and v.max() <= 2.0 * human_v.max() + 0.3
     assert out["abrupt"][0].max() > 3.0 * w.max() and out["abrupt"][1].max() > 2.0 * v.max()
-    assert out["default"][0].max() <= w.max() and out["default"][1].max() <= v.max() * 1.1
+    assert out["default"][0].max() < 0.95 * w.max() and out["default"][1].max() <= v.max() * 1.1
 
 
 @pytest.mark.slow

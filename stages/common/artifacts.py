@@ -28,6 +28,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -366,7 +367,6 @@ def finish_interrupted_writes(folder: str | Path) -> None:
     """Complete what a killed `written_together` left in ``folder``: a journal of a process that
     no longer runs has its renames done when its commit journal exists (the new set was complete),
     else (killed while writing the journals) its temporary files and it are removed."""
-    import re
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -414,7 +414,6 @@ def remove_stale_temps(path: str | Path) -> None:
     renames, else removed). A Ctrl-C cleans up itself; a kill cannot, so the next write does.
     First, what a killed `written_together` left in that folder is completed or removed
     (`finish_interrupted_writes`)."""
-    import re
     import shutil
 
     path = Path(path)
@@ -496,6 +495,9 @@ _SUFFIX_KIND = {".png": "png", ".xml": "mjcf", ".mp4": "mp4", ".gif": "gif", ".n
 _FILE_KINDS = ("png", "mjcf", "mp4", "gif")
 
 
+_MJCF_ROOT = re.compile(rb"(?:\xef\xbb\xbf)?\s*(?:<\?xml.*?\?>\s*)?(?:<!--.*?-->\s*)*<mujoco[\s>/]", re.S)
+
+
 def _file_kind(path: Path) -> str | None:
     """What an existing file is: a regrind artifact's schema name, 'png', 'mjcf', 'mp4', 'gif', or None."""
     with open(path, "rb") as f:
@@ -506,11 +508,11 @@ def _file_kind(path: Path) -> str | None:
         return "gif"
     if head[4:8] == b"ftyp":
         return "mp4"
-    if b"<mujoco" in head:
-        return "mjcf"
-    if head.lstrip().startswith(b"<"):  # XML whose comments fill the first block (a scene's provenance
-        with open(path, "rb") as f:     # header lists every mesh file it was built from: WUJI's is 5 KB)
-            if b"<mujoco" in f.read(1 << 20):
+    if head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"<"):
+        # XML: MJCF when its root element is <mujoco>, after any declaration and comments (a
+        # scene's provenance comment lists every mesh file it was built from: WUJI's fills 5 KB)
+        with open(path, "rb") as f:
+            if _MJCF_ROOT.match(f.read(1 << 20)):
                 return "mjcf"
     container = _container_of(path)
     return _kind_of(path, container) if container else None
@@ -551,7 +553,6 @@ PROBE_PREFIX = ".regrind-probe."
 
 def _remove_stale_probes(folder: Path) -> None:
     """Remove the writability probes that killed processes left in ``folder``."""
-    import re
 
     pat = re.compile(rf"{re.escape(PROBE_PREFIX)}(\d+)\.\d+\.tmp")
     with contextlib.suppress(OSError):  # (an unreadable folder is reported by the probe)
