@@ -2,8 +2,9 @@
 the bundle's header, metrics and plot; the numpy actor against brax's own inference; the params
 round trip; a chain link continuing exactly (the same parameters, optimiser state, env states and
 metrics as one uninterrupted run); the params-only resume of a bundle without its training state;
-bad input as one line; regrind-evaluate of the toy policy. The PPO loop against brax's own
-ppo.train: tests/test_train_brax.py.
+bad input as one line; regrind-evaluate of the toy policy; the PPO loop against brax's own
+ppo.train at the default constant learning rate (with the recipes' adaptive one:
+tests/test_train_brax.py).
 
 One training run (4 envs, 2 iterations of 32 transitions, 16-unit networks; tests/train_helpers.py)
 is shared by the module; it, the resumed link and the uninterrupted run of both links each run in
@@ -22,7 +23,17 @@ import jax
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from train_helpers import ACTIONS, HAND, TASK, make_pair, run_stage, run_train, train_args
+from train_helpers import (
+    ACTIONS,
+    HAND,
+    TASK,
+    assert_same_params,
+    brax_reference,
+    make_pair,
+    run_stage,
+    run_train,
+    train_args,
+)
 
 pytestmark = [pytest.mark.slow, pytest.mark.mjx]
 
@@ -67,6 +78,15 @@ def test_bundle_header_metrics_and_plot(pair, trained):
         assert r["eval/keypoint_error_m"] == pytest.approx(r["eval/episode_keypoint_error"] / r["eval/avg_episode_length"])
     assert (trained / "training.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not (trained / "metrics.jsonl.partial").exists()
+
+
+def test_loop_matches_brax_ppo_constant_learning_rate(trained):
+    """The toy run (constant learning rate, the PPO default) against brax's own ppo.train with the
+    same seed, config and env: the same parameters after its two iterations (the recipes'
+    adaptive-KL schedule: tests/test_train_brax.py)."""
+    params, _, kw, b = brax_reference(trained)
+    assert kw["learning_rate_schedule"] is None
+    assert_same_params(b.params, params)
 
 
 @pytest.fixture(scope="module")

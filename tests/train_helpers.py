@@ -72,3 +72,44 @@ def run_stage(module: str, args, timeout: float = 1200):
 def run_train(pair: Path, out: Path, *extra, ppo: str = "tiny.yaml"):
     """regrind-train in a process of its own (`run_stage`)."""
     return run_stage("stages.train.cli", train_args(pair, out, *extra, ppo=ppo))
+
+
+def brax_reference(trained, **over):
+    """brax's own ppo.train (without its evaluations, which train nothing) with the env, network
+    and PPO settings of the toy run whose output folder is ``trained`` (from its bundle), the pair
+    files beside it: (brax's params, brax's progress rows, the settings, the bundle)."""
+    import jax
+    from brax.training.agents.ppo import train as brax_ppo
+
+    from stages.common import jax_compat
+    from stages.common.config_overrides import ConfigDict
+    from stages.common.policy import make_network_factory, read_policy
+    from stages.env.factory import make_env
+    from stages.env.wrappers import wrap_for_training
+
+    b = read_policy(trained / "policy.npz")
+    cfg, ppo = ConfigDict(b.meta["env_config"], type_safe=False), ConfigDict(b.meta["ppo_config"], type_safe=False)
+    where = dict(scene_xml=trained.parent / "scene.xml", reference=trained.parent / "reference.npz")
+    env = make_env(TASK, HAND, cfg=cfg, **where)
+    jax_compat.install()
+    keys = ("num_timesteps", "num_envs", "unroll_length", "batch_size", "num_minibatches", "num_updates_per_batch",
+            "learning_rate", "entropy_cost", "discounting", "gae_lambda", "clipping_epsilon", "max_grad_norm",
+            "reward_scaling", "normalize_observations", "num_evals", "learning_rate_schedule", "desired_kl",
+            "log_training_metrics")
+    kw = dict({k: ppo[k] for k in keys}, wrap_env_fn=wrap_for_training, episode_length=env.episode_steps,
+              network_factory=make_network_factory(b.network), seed=0, **over)
+    rows = []
+    _, params, _ = brax_ppo.train(environment=env, run_evals=False, progress_fn=lambda s, m: rows.append((s, m)), **kw)
+    return jax.device_get(params), rows, kw, b
+
+
+def assert_same_params(got, want):
+    """Two sets of policy parameters (flat dicts or brax's pytrees) equal to rtol 1e-5."""
+    import numpy as np
+
+    from stages.common.policy import flatten_params
+
+    got, want = (p if isinstance(p, dict) else flatten_params(p) for p in (got, want))
+    assert sorted(got) == sorted(want)
+    for k, v in want.items():
+        np.testing.assert_allclose(got[k], v, rtol=1e-5, atol=1e-7, err_msg=k)
