@@ -111,7 +111,10 @@ def _strip_weak_type(tree):
 
 
 def _unpmap(tree):
-    return jax.tree_util.tree_map(lambda x: x.addressable_shards[0].data.squeeze(0), tree)
+    """The first device's slice of every leaf, as a plain array: a slice of a pmapped array keeps
+    the mesh axis of what made it in its type (the replicated state's 'replica', a training epoch's
+    'i'), which jit's caches compare, so the evaluator compiled twice in every run."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(np.asarray(x.addressable_shards[0].data.squeeze(0))), tree)
 
 
 def _shard(tree, devices):
