@@ -2,12 +2,35 @@
 itself (SIGINT like a Ctrl-C on a terminal, SIGKILL like a killed job) just before it renames a
 finished file into place (tests/kill_hook/sitecustomize.py)."""
 
+import contextlib
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 HOOK = Path(__file__).resolve().parent / "kill_hook"
+
+
+@contextlib.contextmanager
+def swallowed_interrupts(after=lambda: True):
+    """Within the block, a KeyboardInterrupt that Python printed and ignored (raised in a finaliser:
+    a generator the garbage collector closes, a ``__del__``; a real Ctrl-C there goes the same way)
+    is noted in the list this yields instead of reported, once ``after()`` is true; any other
+    unraisable exception goes to the previous hook."""
+    seen, prev = [], sys.unraisablehook
+
+    def hook(unraisable):
+        if after() and isinstance(unraisable.exc_value, KeyboardInterrupt):
+            seen.append(unraisable)
+        else:
+            prev(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield seen
+    finally:
+        sys.unraisablehook = prev
 
 
 def run_killed(cmd, signal_name=None, name=None, timeout=300, env=None):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from interrupt_helpers import swallowed_interrupts
 
 from stages.common.artifacts import provenance, read_artifact, read_mcap, write_json, write_mcap
 from stages.common.demo import Demo, read_demo, resample, write_demo
@@ -322,7 +323,7 @@ def _interrupted_at_every_call(folder, write, reset, old, new):
     n, seen = 0, set()
     while True:
         n += 1
-        count, swallowed = [0], []
+        count = [0]
 
         def profile(frame, event, arg, n=n, count=count):
             if event in ("call", "c_call"):
@@ -331,24 +332,16 @@ def _interrupted_at_every_call(folder, write, reset, old, new):
                     sys.setprofile(None)
                     raise KeyboardInterrupt
 
-        def hook(unraisable, prev=sys.unraisablehook, swallowed=swallowed):
-            # raised in a finaliser (a generator the garbage collector closes), which Python ignores
-            if isinstance(unraisable.exc_value, KeyboardInterrupt):
-                swallowed.append(True)
-            else:
-                prev(unraisable)
-
-        prev_hook, sys.unraisablehook = sys.unraisablehook, hook
-        sys.setprofile(profile)
-        try:
+        with swallowed_interrupts() as swallowed:
+            sys.setprofile(profile)
             try:
-                write()
-            finally:
-                sys.setprofile(None)
-                sys.unraisablehook = prev_hook
-            interrupted = False
-        except KeyboardInterrupt:
-            interrupted = True
+                try:
+                    write()
+                finally:
+                    sys.setprofile(None)
+                interrupted = False
+            except KeyboardInterrupt:
+                interrupted = True
         now = _tree(folder)
         assert now in (old, new), (n, sorted(now))
         if swallowed:  # that run went on to the end: it wrote the new version

@@ -27,6 +27,7 @@ from interrupt_helpers import (
     fake_rollout,
     hidden,
     run_killed,
+    swallowed_interrupts,
     train_final_writes,
     train_first_checkpoint,
 )
@@ -73,21 +74,14 @@ def _traced(cli, args, calls):
     """Invoke ``cli`` under the profile function ``calls``. An interrupt that lands in a finaliser
     (a generator closed by the garbage collector, a ``__del__``) is printed and ignored by Python,
     as a real Ctrl-C there would be: such a run goes on, and ``calls.swallowed`` says so."""
-    prev, prev_hook = sys.getprofile(), sys.unraisablehook
-
-    def hook(unraisable):
-        if calls.fired and isinstance(unraisable.exc_value, KeyboardInterrupt):
-            calls.swallowed = True
-        else:
-            prev_hook(unraisable)
-
-    sys.unraisablehook = hook
-    sys.setprofile(calls)
-    try:
-        return CliRunner().invoke(cli, [str(a) for a in args])
-    finally:
-        sys.setprofile(prev)
-        sys.unraisablehook = prev_hook
+    prev = sys.getprofile()
+    with swallowed_interrupts(lambda: calls.fired) as seen:
+        sys.setprofile(calls)
+        try:
+            return CliRunner().invoke(cli, [str(a) for a in args])
+        finally:
+            sys.setprofile(prev)
+            calls.swallowed = bool(seen)
 
 
 def _files(folder):

@@ -74,7 +74,7 @@ def run_train(pair: Path, out: Path, *extra, ppo: str = "tiny.yaml"):
     return run_stage("stages.train.cli", train_args(pair, out, *extra, ppo=ppo))
 
 
-def brax_reference(trained, **over):
+def brax_reference(trained):
     """brax's own ppo.train (without its evaluations, which train nothing) with the env, network
     and PPO settings of the toy run whose output folder is ``trained`` (from its bundle), the pair
     files beside it: (brax's params, brax's progress rows, the settings, the bundle)."""
@@ -97,7 +97,7 @@ def brax_reference(trained, **over):
             "reward_scaling", "normalize_observations", "num_evals", "learning_rate_schedule", "desired_kl",
             "log_training_metrics")
     kw = dict({k: ppo[k] for k in keys}, wrap_env_fn=wrap_for_training, episode_length=env.episode_steps,
-              network_factory=make_network_factory(b.network), seed=0, **over)
+              network_factory=make_network_factory(b.network), seed=0)
     rows = []
     _, params, _ = brax_ppo.train(environment=env, run_evals=False, progress_fn=lambda s, m: rows.append((s, m)), **kw)
     return jax.device_get(params), rows, kw, b
