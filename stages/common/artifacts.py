@@ -502,18 +502,16 @@ def _file_kind(path: Path) -> str | None:
     """What an existing file is: a regrind artifact's schema name, 'png', 'mjcf', 'mp4', 'gif', or None."""
     with open(path, "rb") as f:
         head = f.read(4096)
+        # XML: MJCF when its root element is <mujoco>, after any declaration and comments (a
+        # scene's provenance comment lists every mesh file it was built from: WUJI's fills 5 KB)
+        if head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"<") and _MJCF_ROOT.match(head + f.read((1 << 20) - len(head))):
+            return "mjcf"
     if head.startswith(b"\x89PNG"):
         return "png"
     if head.startswith(b"GIF8"):
         return "gif"
     if head[4:8] == b"ftyp":
         return "mp4"
-    if head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"<"):
-        # XML: MJCF when its root element is <mujoco>, after any declaration and comments (a
-        # scene's provenance comment lists every mesh file it was built from: WUJI's fills 5 KB)
-        with open(path, "rb") as f:
-            if _MJCF_ROOT.match(f.read(1 << 20)):
-                return "mjcf"
     container = _container_of(path)
     return _kind_of(path, container) if container else None
 
