@@ -310,6 +310,14 @@ def train(environment, eval_env, *, num_timesteps: int, episode_length: int, wra
 
     if resume is None and process_id == 0 and num_evals > 1:
         ts = evaluate_and_checkpoint(ts, env_state, {})
+    elif process_id == 0:
+        # compile the evaluator before the training epoch is traced, as a fresh run's first
+        # evaluation does (compiled, not run: the keys and results are unchanged). Traced after the
+        # epoch, it finds JAX's bounded tracing caches (vmap's batched jaxprs, jit's traces: 2048
+        # entries each) full, evicts entries it made itself, so identical sub-functions come out
+        # as separate functions and the persistent compilation cache misses the fresh run's entry
+        evaluator._generate_eval_unroll.lower(evaluator._eval_state_to_donate, _unpmap(params_of(ts)),
+                                              jax.random.split(evaluator._key)[1]).compile()
     walltime = 0.0
     for _ in range(epochs):
         t = time.time()
