@@ -1,0 +1,74 @@
+"""Summarise one training link run by ``gpu_train.sh`` (its folder: record.json, metrics.jsonl):
+where the link's wall time went and what it learned, as a table and a JSON under
+``benchmarks/results/``.
+
+    python benchmarks/link_record.py RUN_DIR --pair scissors-leap --commit SHA [--out FILE.json]
+
+Phases, from the evaluation rows' clocks: the start (env build, the first evaluation's compile and
+run), the first training epoch (its compile included), the steady epochs' env steps/s, and one
+evaluation pass (brax's ``eval/walltime`` is cumulative: the increments are the passes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+CURVE_KEYS = ("env_steps", "walltime_s", "eval/success_rate", "eval/keypoint_error_m", "eval/avg_episode_length",
+              "train/success_rate", "train/support", "train/keypoint_error", "train/episode_length",
+              "train/reward/contacts")
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Phase timings [s] and throughput [env steps/s] of one link's metrics rows."""
+    evals = [r for r in rows if "eval/walltime" in r]
+    epochs = [r for r in evals if "training/walltime" in r]
+    out = {"start_s": round(evals[0]["walltime_s"], 1) if evals else None}
+    if epochs:
+        out["first_epoch_s"] = round(epochs[0]["training/walltime"], 1)
+    steady = [b["training/sps"] for b in epochs[1:]]
+    out["steady_training_env_steps_per_s"] = round(sum(steady) / len(steady)) if steady else None
+    passes = [b["eval/walltime"] - a["eval/walltime"] for a, b in zip(evals[:-1], evals[1:], strict=True)]
+    out["evaluation_pass_s"] = round(sum(passes) / len(passes), 2) if passes else None
+    out["env_steps"] = rows[-1]["env_steps"] if rows else 0
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run_dir", type=Path)
+    ap.add_argument("--pair", required=True)
+    ap.add_argument("--commit", required=True, help="the commit the link ran")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    record = json.loads((args.run_dir / "record.json").read_text())
+    rows = [json.loads(line) for line in (args.run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    phases = summarise(rows)
+    curve = [{k: r[k] for k in CURVE_KEYS if k in r} for r in rows]
+    result = {"benchmark": f"one training link of {args.pair} (benchmarks/gpu_train.sh), its recipe as committed",
+              "device": record["device"], "commit": args.commit, "command": record["command"],
+              "wall_s": record["wall_s"], "exit_code": record["exit_code"], **phases, "curve": curve}
+    print(f"{args.pair} on {record['device']} ({args.commit[:8]}): {phases['env_steps']:,d} env steps in "
+          f"{record['wall_s']:.0f} s")
+    for k, v in phases.items():
+        print(f"  {k:34s} {v}")
+    print(f"  {'env_steps':>12s} {'eval success':>12s} {'eval err mm':>11s} {'train success':>13s} {'support':>8s}")
+    for r in curve:
+        e = r.get("eval/keypoint_error_m")
+        print(f"  {r['env_steps']:12,d} {r.get('eval/success_rate', float('nan')):12.2f} "
+              f"{1000 * e if e is not None else float('nan'):11.1f} {r.get('train/success_rate', float('nan')):13.2f} "
+              f"{r.get('train/support', float('nan')):8.3f}")
+    from results_files import slug
+
+    out = args.out or ROOT / "benchmarks" / "results" / f"train_link_{slug(args.pair)}_{slug(record['device'])}.json"
+    out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
