@@ -2,10 +2,14 @@
 # Links of training chains on a bare GPU machine (JAX, no MuJoCo/MJX/Brax; the wheel kit in .whl/,
 # see gpu_wheels.sh), one process per pair, all pairs at once on the one GPU:
 #   bash benchmarks/gpu_train.sh SECONDS PAIR[:RESUME.npz] ...
-# Each pair trains with its recipe (stages/{env,train}/configs/<pair>.yaml) from
-# runs/<pair>/{reference.npz,scene.xml} (or resumes RESUME.npz) and stops at the first evaluation
-# after SECONDS of training; the run lands in ${OUT:-runs/train}/<pair>/ (policy.npz, metrics.jsonl,
-# training.png, train.log) with record.json (card, wall time, command).
+# Each pair runs one chain link (regrind-train --continue) with its recipe
+# (stages/{env,train}/configs/<pair>.yaml) from runs/<pair>/{reference.npz,scene.xml}: it continues
+# ${OUT:-runs/train}/<pair>/policy.npz where a previous link left it (a second call on a warm
+# machine), else resumes RESUME.npz, else starts from scratch, and stops at the first evaluation
+# after SECONDS of training. The run lands in ${OUT:-runs/train}/<pair>/ (policy.npz,
+# train_state.npz, metrics.jsonl, training.png, train.log) with record.json (card, wall time,
+# command). With PACK=DIR, each pair's folder is also written to DIR as <pair>.tar.aa, .ab, ...
+# (15 MB pieces: a device's returned files are limited in size; `cat <pair>.tar.* | tar x`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source benchmarks/gpu_env.sh
@@ -20,7 +24,7 @@ for spec in "$@"; do
   out="$out_root/$pair"
   mkdir -p "$out"
   cmd=(python3 -m stages.train.cli "runs/$pair/reference.npz" --scene "runs/$pair/scene.xml" --out "$out"
-       --max-walltime "$secs" --force ${resume:+--resume "$resume"})
+       --max-walltime "$secs" --continue ${resume:+--resume "$resume"})
   (
     t0=$(date +%s)
     rc=0
@@ -37,5 +41,12 @@ PY
 done
 status=0
 for pid in "${pids[@]}"; do wait "$pid" || status=1; done
-for spec in "$@"; do tail -n 4 "$out_root/${spec%%:*}/train.log"; done
+for spec in "$@"; do
+  pair=${spec%%:*}
+  tail -n 4 "$out_root/$pair/train.log"
+  if [[ -n ${PACK:-} ]]; then
+    mkdir -p "$PACK"
+    tar cf - -C "$out_root" "$pair" | split -b 15M - "$PACK/$pair.tar."
+  fi
+done
 exit $status
