@@ -8,8 +8,8 @@
 # machine), else resumes RESUME.npz, else starts from scratch, and stops at the first evaluation
 # after SECONDS of training. The run lands in ${OUT:-runs/train}/<pair>/ (policy.npz,
 # train_state.npz, metrics.jsonl, training.png, train.log) with record.json (card, wall time,
-# command). With PACK=DIR, each pair's folder is also written to DIR as <pair>.tar.aa, .ab, ...
-# (15 MB pieces: a device's returned files are limited in size; `cat <pair>.tar.* | tar x`).
+# command; train.log keeps every link's output, record.json is the last link's). With PACK=DIR,
+# each pair's folder is also written to DIR as <pair>.tar.aa, .ab, ... (15 MB pieces: a device's returned files are limited in size; `cat <pair>.tar.* | tar x`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source benchmarks/gpu_env.sh
@@ -28,7 +28,7 @@ for spec in "$@"; do
   (
     t0=$(date +%s)
     rc=0
-    "${cmd[@]}" >"$out/train.log" 2>&1 || rc=$?  # (set -e would end the subshell before the record)
+    "${cmd[@]}" >>"$out/train.log" 2>&1 || rc=$?  # (set -e would end the subshell before the record)
     python3 - "$out/record.json" "$rc" "$t0" "${cmd[*]}" <<'PY'
 import json, sys, time
 import jax
