@@ -9,8 +9,8 @@
 # after SECONDS of training. The run lands in ${OUT:-runs/train}/<pair>/ (policy.npz,
 # train_state.npz, metrics.jsonl, training.png, train.log) with record.json (card, wall time,
 # command; train.log keeps every link's output, record.json is the last link's). With PACK=DIR,
-# each pair's folder is also written to DIR as <pair>.tar.aa, .ab, ... (15 MB pieces: a device's
-# returned files are limited in size; `cat <pair>.tar.* | tar x`).
+# each pair's folder is also written to DIR as <pair>.tar.aa, .ab, ... (15 MB pieces: what a remote GPU
+# machine can hand back is limited in size; `cat <pair>.tar.* | tar x`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source benchmarks/gpu_env.sh
