@@ -1,12 +1,15 @@
-"""Summarise one training link run by ``gpu_train.sh`` (its folder: record.json, metrics.jsonl):
-where the link's wall time went and what it learned, as a table and a JSON under
+"""Summarise the training links run by ``gpu_train.sh`` in one folder (record.json, metrics.jsonl):
+where each link's wall time went and what the chain learned, as a table and a JSON under
 ``benchmarks/results/``.
 
     python benchmarks/link_record.py RUN_DIR --pair scissors-leap --commit SHA [--out FILE.json]
 
-Phases, from the evaluation rows' clocks: the start (env build, the first evaluation's compile and
-run), the first training epoch (its compile included), the steady epochs' env steps/s, and one
-evaluation pass (brax's ``eval/walltime`` is cumulative: the increments are the passes).
+A chain's links share the folder's metrics.jsonl; a link starts where the rows' clock
+(``walltime_s``, per link) goes back. Per link, from its evaluation rows: the wall time to its first
+evaluation (a fresh link: the env build and the evaluator's compile and run; a resumed one: the env
+build, the state's load and the first epoch), its first training epoch (compile included), the
+steady epochs' env steps/s, and one evaluation pass (brax's ``eval/walltime`` is cumulative: the
+increments are the passes).
 """
 
 from __future__ import annotations
@@ -23,13 +26,22 @@ CURVE_KEYS = ("env_steps", "walltime_s", "eval/success_rate", "eval/keypoint_err
               "train/reward/contacts")
 
 
+def split_links(rows: list[dict]) -> list[list[dict]]:
+    """The rows of each link, in order: a new link starts where ``walltime_s`` goes back."""
+    links: list[list[dict]] = []
+    for r in rows:
+        if not links or r["walltime_s"] < links[-1][-1]["walltime_s"]:
+            links.append([])
+        links[-1].append(r)
+    return links
+
+
 def summarise(rows: list[dict]) -> dict:
     """Phase timings [s] and throughput [env steps/s] of one link's metrics rows."""
     evals = [r for r in rows if "eval/walltime" in r]
     epochs = [r for r in evals if "training/walltime" in r]
-    out = {"start_s": round(evals[0]["walltime_s"], 1) if evals else None}
-    if epochs:
-        out["first_epoch_s"] = round(epochs[0]["training/walltime"], 1)
+    out = {"first_evaluation_s": round(evals[0]["walltime_s"], 1) if evals else None,
+           "first_epoch_s": round(epochs[0]["training/walltime"], 1) if epochs else None}
     steady = [b["training/sps"] for b in epochs[1:]]
     out["steady_training_env_steps_per_s"] = round(sum(steady) / len(steady)) if steady else None
     passes = [b["eval/walltime"] - a["eval/walltime"] for a, b in zip(evals[:-1], evals[1:], strict=True)]
@@ -47,15 +59,16 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     record = json.loads((args.run_dir / "record.json").read_text())
     rows = [json.loads(line) for line in (args.run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
-    phases = summarise(rows)
+    links = [summarise(link) for link in split_links(rows)]
     curve = [{k: r[k] for k in CURVE_KEYS if k in r} for r in rows]
-    result = {"benchmark": f"one training link of {args.pair} (benchmarks/gpu_train.sh), its recipe as committed",
-              "device": record["device"], "commit": args.commit, "command": record["command"],
-              "wall_s": record["wall_s"], "exit_code": record["exit_code"], **phases, "curve": curve}
-    print(f"{args.pair} on {record['device']} ({args.commit[:8]}): {phases['env_steps']:,d} env steps in "
-          f"{record['wall_s']:.0f} s")
-    for k, v in phases.items():
-        print(f"  {k:34s} {v}")
+    result = {"benchmark": f"the training links of {args.pair} (benchmarks/gpu_train.sh), its recipe as committed",
+              "device": record["device"], "commit": args.commit, "last_command": record["command"],
+              "last_wall_s": record["wall_s"], "last_exit_code": record["exit_code"],
+              "env_steps": links[-1]["env_steps"] if links else 0, "links": links, "curve": curve}
+    print(f"{args.pair} on {record['device']} ({args.commit[:8]}): {result['env_steps']:,d} env steps, "
+          f"{len(links)} link(s), the last {record['wall_s']:.0f} s")
+    for i, link in enumerate(links):
+        print(f"  link {i}: " + ", ".join(f"{k} {v}" for k, v in link.items()))
     print(f"  {'env_steps':>12s} {'eval success':>12s} {'eval err mm':>11s} {'train success':>13s} {'support':>8s}")
     for r in curve:
         e = r.get("eval/keypoint_error_m")
