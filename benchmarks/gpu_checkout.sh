@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# A clean copy of HEAD for a bare GPU machine, in .clean/ (git-ignored), with what the chains read
+# and git does not hold: runs/<pair>/reference.npz (from this checkout's runs/, `make all`) and a
+# physics-only runs/<pair>/scene.xml (built here: the full scene names meshes by this machine's
+# paths, and a WUJI scene needs the vendor package, which the wheel kit lacks):
+#   bash benchmarks/gpu_checkout.sh PAIR ...
+# Then, with .whl/ from gpu_wheels.sh linked beside it (`ln -sfn ../.whl .clean/.whl`), carry
+# .whl and .clean and run benchmarks/gpu_train.sh from .clean/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[[ $# -gt 0 ]] || { echo "usage: bash benchmarks/gpu_checkout.sh PAIR ..." >&2; exit 2; }
+for pair in "$@"; do
+  [[ -f runs/$pair/reference.npz ]] || { echo "runs/$pair/reference.npz: missing (make all TASK=${pair%-*} HAND=${pair#*-})" >&2; exit 2; }
+done
+rm -rf .clean
+mkdir .clean
+git archive HEAD | tar -x -C .clean
+for pair in "$@"; do
+  mkdir -p ".clean/runs/$pair"
+  cp "runs/$pair/reference.npz" ".clean/runs/$pair/"
+  (cd .clean && ../.venv/bin/python -m stages.scene.cli --task "${pair%-*}" --hand "${pair#*-}" --no-visual \
+     --out "runs/$pair/scene.xml" --force)
+done
+ln -sfn ../.whl .clean/.whl
+echo ".clean: $(git rev-parse --short HEAD) with $*"
