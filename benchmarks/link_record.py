@@ -20,7 +20,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 CURVE_KEYS = ("env_steps", "walltime_s", "eval/success_rate", "eval/keypoint_error_m", "eval/avg_episode_length",
               "train/success_rate", "train/support", "train/keypoint_error", "train/episode_length",
               "train/reward/contacts")
