@@ -195,7 +195,7 @@ def test_auto_reset_resamples_episode(env, wrapped, state0):
     i_old, i_new = np.asarray(state0.info["start_index"]), np.asarray(s1.info["start_index"])
     assert i_new[1] == i_old[1]
     assert not np.allclose(np.asarray(s1.info["dp"])[0], np.asarray(state0.info["dp"])[0])  # re-sampled
-    assert not np.allclose(np.asarray(s1.info["dr"]["body_mass"])[0], np.asarray(state0.info["dr"]["body_mass"])[0])
+    assert not np.allclose(np.asarray(s1.info["dr"]["mass_object"])[0], np.asarray(state0.info["dr"]["mass_object"])[0])
     assert int(s1.info["ref_index"][0]) == i_new[0] and int(s1.info["step"][0]) == 0
     assert int(s1.info["counter"][0]) == 1  # the curriculum counter survives the reset
     # where the episode failed is kept (stages/env/starts.py): one count, in the bin 0.5 s before
@@ -258,6 +258,19 @@ def test_randomize_model_fields(env):
     assert np.all(np.abs(com).max((0, 1)) > 0.8 * np.asarray(cfg.object_com))
 
 
+def test_randomize_draws_are_compact_and_nominal_is_the_model(env, state0):
+    """An env's state keeps the draws, not the model fields they make: a few hundred numbers an env
+    (the fields would be ~7 KB), and the nominal draws make exactly the nominal model."""
+    dr = state0.info["dr"]
+    per_env = sum(np.asarray(v)[0].size for v in dr.values())
+    nb, ng, nu = len(env.dr_spec.robot_bodies) + len(env.dr_spec.object_bodies), env.sys.ngeom, env.sys.nu
+    assert per_env <= nb * 4 + ng + 3 * nu + 2
+    base = randomize.base_params(env.sys)
+    made = randomize.fields(base, env.dr_spec, randomize.nominal(env.dr_spec))
+    for k in randomize.FIELDS:
+        np.testing.assert_array_equal(np.asarray(made[k]), np.asarray(base[k]), err_msg=k)
+
+
 def test_randomize_geometry_scale_wuji():
     """WUJI scissors: x, y scaled by one factor in [1, 1.05], z in [0.95, 1]: capsule geoms lying in
     the body x-y plane keep their radius ratio and stretch in length; positions scale."""
@@ -286,7 +299,7 @@ def test_randomize_geometry_scale_wuji():
     mx = mjx.put_model(m)
     g = int(spec.object_geoms[0])
     for seed in range(5):
-        p = randomize.sample(jax.random.PRNGKey(seed), randomize.base_params(mx), spec, cfg)
+        p = randomize.fields(randomize.base_params(mx), spec, randomize.sample(jax.random.PRNGKey(seed), spec, cfg))
         pos = np.asarray(p["geom_pos"])[g]
         s_xy = pos[1] / m.geom_pos[g][1]
         assert 1.0 <= s_xy <= 1.05

@@ -1,11 +1,13 @@
 """Domain randomisation as pure functions of (model, rng).
 
-``sample(rng, base, spec, cfg)`` draws one env's physical parameters (a dict of mjx.Model fields);
-``apply(model, params)`` puts them into a model; ``randomize(model, rng, spec, cfg)`` is the brax
+``sample(rng, spec, cfg)`` draws one env's physical parameters (factors and offsets, a few hundred
+numbers); ``fields(base, spec, draws)`` makes the mjx.Model fields they stand for and
+``apply(model, base, spec, draws)`` puts those into a model; ``randomize(model, rng, spec, cfg)`` is the brax
 ``randomization_fn`` form: rng of shape (N, 2) -> (model with batched fields, in_axes).
 
 The tracking env does NOT rely on brax's per-slot ``randomization_fn`` (sampled once for the
-whole run): it draws ``sample`` again at every reset and keeps the parameters in ``state.info``.
+whole run): it draws ``sample`` again at every reset, keeps the draws in ``state.info`` and makes
+the fields from them at every step (elementwise work, next to nothing beside the physics).
 
 Ranges (config ``randomize``): object CoM offset (uniform +- per body axis), object geometry
 scale (x, y share one factor so the hinged half scales consistently; capsule radii and lengths
@@ -65,38 +67,64 @@ def _u(key, shape, lo, hi):
     return jax.random.uniform(key, shape, minval=lo, maxval=hi)
 
 
-def sample(rng, base: dict, spec: Spec, cfg) -> dict:
-    """One env's randomised model fields, plus ``finger_offset`` (nu,) for the env's targets."""
+def sample(rng, spec: Spec, cfg) -> dict:
+    """One env's draws: the factors and offsets themselves, not the model fields they make
+    (``fields`` makes those), so an env's state holds a few hundred numbers instead of whole
+    per-body and per-geom tables, and a training checkpoint of thousands of envs stays small.
+
+    mass_robot / mass_object (per robot / object body), com (object bodies, 3), friction_robot /
+    friction_other (per geom), kp / kd (per actuator), finger_offset (per actuator, 0 on the wrist)
+    and, where the config scales the object's geometry, geom_scale (x = y, z)."""
     ks = jax.random.split(rng, 10)
+    nu = len(spec.act_dof)
+    com = jnp.asarray(cfg.object_com, jnp.float32)
+    d = {"mass_robot": _u(ks[0], (len(spec.robot_bodies),), *cfg.mass_robot),
+         "mass_object": _u(ks[1], (len(spec.object_bodies),), *cfg.mass_object),
+         "com": _u(ks[2], (len(spec.object_bodies), 3), -com, com),
+         "friction_robot": _u(ks[3], (len(spec.robot_geoms),), *cfg.friction_robot),
+         "friction_other": _u(ks[4], (len(spec.other_geoms),), *cfg.friction_other),
+         "kp": _u(ks[5], (nu,), *cfg.kp),
+         "kd": _u(ks[6], (nu,), *cfg.kd)}
+    gs = cfg.object_geom_scale
+    if gs is not None and len(spec.object_geoms):
+        d["geom_scale"] = jnp.stack([_u(ks[7], (), *gs["xy"]), _u(ks[8], (), *gs["z"])])
+    d["finger_offset"] = jnp.where(jnp.asarray(spec.finger_act), _u(ks[9], (nu,), -cfg.finger_offset, cfg.finger_offset),
+                                   0.0)
+    return d
+
+
+def nominal(spec: Spec) -> dict:
+    """The draws of the nominal model: every factor 1, every offset 0, the geometry as built."""
+    nu = len(spec.act_dof)
+    return {"mass_robot": jnp.ones(len(spec.robot_bodies)), "mass_object": jnp.ones(len(spec.object_bodies)),
+            "com": jnp.zeros((len(spec.object_bodies), 3)), "friction_robot": jnp.ones(len(spec.robot_geoms)),
+            "friction_other": jnp.ones(len(spec.other_geoms)), "kp": jnp.ones(nu), "kd": jnp.ones(nu),
+            "finger_offset": jnp.zeros(nu)}
+
+
+def fields(base: dict, spec: Spec, draws: dict) -> dict:
+    """The model fields (``FIELDS``) that ``draws`` (from ``sample`` or ``nominal``) make of the
+    nominal ``base`` (``base_params``)."""
     p = dict(base)
     # masses, inertia with the same factor
     mass = base["body_mass"]
-    f = jnp.ones_like(mass)
-    f = f.at[spec.robot_bodies].set(_u(ks[0], (len(spec.robot_bodies),), *cfg.mass_robot))
-    f = f.at[spec.object_bodies].set(_u(ks[1], (len(spec.object_bodies),), *cfg.mass_object))
+    f = jnp.ones_like(mass).at[spec.robot_bodies].set(draws["mass_robot"]).at[spec.object_bodies].set(draws["mass_object"])
     p["body_mass"] = mass * f
     p["body_inertia"] = base["body_inertia"] * f[:, None]
-    com = jnp.asarray(cfg.object_com, jnp.float32)
-    off = _u(ks[2], (len(spec.object_bodies), 3), -com, com)
-    p["body_ipos"] = base["body_ipos"].at[spec.object_bodies].add(off)
+    p["body_ipos"] = base["body_ipos"].at[spec.object_bodies].add(draws["com"])
     # friction (sliding coefficient)
     fr = base["geom_friction"]
-    fr = fr.at[spec.robot_geoms, 0].multiply(_u(ks[3], (len(spec.robot_geoms),), *cfg.friction_robot))
-    fr = fr.at[spec.other_geoms, 0].multiply(_u(ks[4], (len(spec.other_geoms),), *cfg.friction_other))
+    fr = fr.at[spec.robot_geoms, 0].multiply(draws["friction_robot"])
+    fr = fr.at[spec.other_geoms, 0].multiply(draws["friction_other"])
     p["geom_friction"] = fr
     # actuator gains: kp in gainprm[:, 0] and biasprm[:, 1] = -kp; kd in biasprm[:, 2] and dof damping
-    nu = base["actuator_gainprm"].shape[0]
-    kp_f = _u(ks[5], (nu,), *cfg.kp)
-    kd_f = _u(ks[6], (nu,), *cfg.kd)
-    kp = base["actuator_gainprm"][:, 0] * kp_f
+    kp = base["actuator_gainprm"][:, 0] * draws["kp"]
     p["actuator_gainprm"] = base["actuator_gainprm"].at[:, 0].set(kp)
-    p["actuator_biasprm"] = base["actuator_biasprm"].at[:, 1].set(-kp).at[:, 2].multiply(kd_f)
-    p["dof_damping"] = base["dof_damping"].at[spec.act_dof].multiply(kd_f)
+    p["actuator_biasprm"] = base["actuator_biasprm"].at[:, 1].set(-kp).at[:, 2].multiply(draws["kd"])
+    p["dof_damping"] = base["dof_damping"].at[spec.act_dof].multiply(draws["kd"])
     # object geometry scale
-    gs = cfg.object_geom_scale
-    if gs is not None and len(spec.object_geoms):
-        sxy = _u(ks[7], (), *gs["xy"])
-        sz = _u(ks[8], (), *gs["z"])
+    if "geom_scale" in draws:
+        sxy, sz = draws["geom_scale"][0], draws["geom_scale"][1]
         s = jnp.stack([sxy, sxy, sz])
         R = jnp.asarray(spec.object_geom_R, jnp.float32)
         fax = jnp.linalg.norm(s[None, :, None] * R, axis=1)  # (G, 3): stretch of each geom axis
@@ -110,26 +138,19 @@ def sample(rng, base: dict, spec: Spec, cfg) -> dict:
         p["geom_size"] = base["geom_size"].at[spec.object_geoms].set(size * fsize)
         p["geom_pos"] = base["geom_pos"].at[spec.object_geoms].multiply(s)
         p["geom_rbound"] = base["geom_rbound"].at[spec.object_geoms].multiply(fax.max(1) * 1.01)
-    p["finger_offset"] = jnp.where(jnp.asarray(spec.finger_act),
-                                   _u(ks[9], (nu,), -cfg.finger_offset, cfg.finger_offset), 0.0)
     return p
 
 
-def nominal(base: dict, nu: int) -> dict:
-    p = dict(base)
-    p["finger_offset"] = jnp.zeros(nu)
-    return p
-
-
-def apply(model, params: dict):
-    return model.replace(**{k: params[k] for k in FIELDS if k in params})
+def apply(model, base: dict, spec: Spec, draws: dict):
+    """``model`` with the fields ``draws`` make of ``base``."""
+    return model.replace(**fields(base, spec, draws))
 
 
 def randomize(model, rng, spec: Spec, cfg):
     """brax ``randomization_fn``: rng (N, 2) -> (model with batched fields, in_axes)."""
     base = base_params(model)
-    batched = jax.vmap(lambda k: sample(k, base, spec, cfg))(rng)
-    model_v = apply(model, batched)
+    batched = jax.vmap(lambda k: fields(base, spec, sample(k, spec, cfg)))(rng)
+    model_v = model.replace(**batched)
     in_axes = jax.tree_util.tree_map(lambda x: None, model)
     in_axes = in_axes.replace(**{k: 0 for k in FIELDS})
     return model_v, in_axes

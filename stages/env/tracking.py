@@ -152,7 +152,7 @@ class TrackingEnv(Env):
                                  self.layout.object_qadr)
 
     def _model(self, params, gravity):
-        m = randomize.apply(self.sys, params)
+        m = randomize.apply(self.sys, self._base, self.dr_spec, params)
         return m.replace(opt=m.opt.replace(gravity=gravity))
 
     def _obs_vector(self, qpos):
@@ -228,8 +228,8 @@ class TrackingEnv(Env):
             i0 = jnp.zeros((), jnp.int32)
         off = (aug.sample_offsets(keys[1], cfg.augment.max_dxy, cfg.augment.max_dpsi) if cfg.augment.enabled
                else aug.zero_offsets())
-        params = (randomize.sample(keys[2], self._base, self.dr_spec, cfg.randomize) if cfg.randomize.enabled
-                  else randomize.nominal(self._base, self.action_size))
+        params = (randomize.sample(keys[2], self.dr_spec, cfg.randomize) if cfg.randomize.enabled
+                  else randomize.nominal(self.dr_spec))
         cc = cfg.curriculum
         gravity = curriculum.sample_gravity(keys[3], counter, steps=tuple(cc.gravity_steps), g_min=tuple(cc.gravity_min),
                                             g_max=tuple(cc.gravity_max), time_scale=cc.time_scale)
