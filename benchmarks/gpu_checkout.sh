@@ -14,7 +14,9 @@ for pair in "$@"; do
 done
 rm -rf .clean
 mkdir .clean
-git archive HEAD | tar -x -C .clean
+# committed chain checkpoints (checkpoints/<pair>/) already travel with the checkout beside .clean/:
+# a link resumes one as PAIR:../checkpoints/<pair>/policy.npz instead of sending it twice
+git archive HEAD -- . ':!checkpoints' | tar -x -C .clean
 for pair in "$@"; do
   mkdir -p ".clean/runs/$pair"
   cp "runs/$pair/reference.npz" ".clean/runs/$pair/"
