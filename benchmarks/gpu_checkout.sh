@@ -4,8 +4,8 @@
 # physics-only runs/<pair>/scene.xml (built here: the full scene names meshes by this machine's
 # paths, and a WUJI scene needs the vendor package, which the wheel kit lacks):
 #   bash benchmarks/gpu_checkout.sh PAIR ...
-# Then, with .whl/ from gpu_wheels.sh linked beside it (`ln -sfn ../.whl .clean/.whl`), carry
-# .whl and .clean and run benchmarks/gpu_train.sh from .clean/.
+# It links .clean/.whl to .whl/ (gpu_wheels.sh); carry .whl and .clean and run
+# benchmarks/gpu_train.sh from .clean/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [[ $# -gt 0 ]] || { echo "usage: bash benchmarks/gpu_checkout.sh PAIR ..." >&2; exit 2; }

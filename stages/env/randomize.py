@@ -7,7 +7,8 @@ numbers); ``fields(base, spec, draws)`` makes the mjx.Model fields they stand fo
 
 The tracking env does NOT rely on brax's per-slot ``randomization_fn`` (sampled once for the
 whole run): it draws ``sample`` again at every reset, keeps the draws in ``state.info`` and makes
-the fields from them at every step (elementwise work, next to nothing beside the physics).
+the fields from them once per policy step (elementwise work and scatters into small tables; not
+yet timed against keeping the fields on a GPU).
 
 Ranges (config ``randomize``): object CoM offset (uniform +- per body axis), object geometry
 scale (x, y share one factor so the hinged half scales consistently; capsule radii and lengths
