@@ -9,6 +9,10 @@
 # episodes succeed (stages/env/support.py); evaluation always runs without it.
 support:
   enabled: true
+  # start where the fade begins to matter: above 0.3 the blend alone keeps the zero-residual replay
+  # within 6 mm (sag 5 mm at 0.3), and the 2 cm success gate lets it fall to ~0.15 with nothing
+  # learned (benchmarks/support_levels.py); from 1.0 that stretch took ~90 of ~600 iterations
+  start: 0.3
 # The support's gravity compensation fades with it, so gravity is full from the first step instead
 # of the fixed 130k-step ramp (which a 30-GPU-minute budget, ~36k steps per env, never finishes).
 curriculum:
