@@ -32,6 +32,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from results_files import write_json
 
 RESULTS = Path(__file__).resolve().parent / "results"
 WRIST = 6  # the floating wrist's actuators come first
@@ -232,10 +233,7 @@ def main() -> None:
                   f"lifts {b['height_gain_mm']} mm, error > 3 cm from frame {b['first_error_over_3cm_frame']}, mean "
                   f"{b['error_mean_after_pickup_mm']} mm after the pickup", flush=True)
         doc["pairs"][run.name] = entry
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(doc, indent=1) + "\n")
-    tmp.replace(args.out)
+    write_json(args.out, doc)
     print(f"wrote {args.out}")
 
 

@@ -10,7 +10,8 @@
 # train_state.npz, metrics.jsonl, training.png, train.log) with record.json (card, wall time,
 # command; train.log keeps every link's output, record.json is the last link's). With PACK=DIR,
 # each pair's folder is also written to DIR as <pair>.tar.aa, .ab, ... (15 MB pieces: what a remote GPU
-# machine can hand back is limited in size; `cat <pair>.tar.* | tar x`).
+# machine can hand back is limited in size; `cat <pair>.tar.* | tar x`), and the compilation cache
+# (JAX_COMPILATION_CACHE_DIR) as jax_cache.tar.aa, ... where it is at most 30 MB.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source benchmarks/gpu_env.sh
@@ -50,4 +51,16 @@ for spec in "$@"; do
     tar cf - -C "$out_root" "$pair" | split -b 15M - "$PACK/$pair.tar."
   fi
 done
+# the compiled programs come back too (where they fit: at most 30 MB), so the next fresh machine of
+# the same card can be handed them (carry .gpu/jax_cache after `cat jax_cache.tar.* | tar x -C .gpu`)
+# and skip the ~2 minutes of compiling that a fresh link otherwise pays
+cache=${JAX_COMPILATION_CACHE_DIR:-}
+if [[ -n ${PACK:-} && -d $cache ]]; then
+  size=$(du -sm "$cache" | cut -f1)
+  if (( size <= 30 )); then
+    tar cf - -C "$(dirname "$cache")" "$(basename "$cache")" | split -b 15M - "$PACK/jax_cache.tar."
+  else
+    echo "jax cache: ${size} MB, over the 30 MB that may come back; not packed" >&2
+  fi
+fi
 exit $status

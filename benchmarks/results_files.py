@@ -26,7 +26,11 @@ def write_results(out: Path, doc: dict, rows: list[dict]) -> None:
             pass
     key = lambda r: (r["pair"], r.get("tag", "default"), r["num_envs"])  # noqa: E731
     new_keys = {key(r) for r in rows}
-    doc = dict(doc, results=[r for r in old_rows if key(r) not in new_keys] + rows)
+    write_json(out, dict(doc, results=[r for r in old_rows if key(r) not in new_keys] + rows))
+
+
+def write_json(out: Path, doc: dict) -> None:
+    """``doc`` as indented JSON at ``out``, through a temp file renamed into place."""
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(doc, indent=1) + "\n")
