@@ -16,17 +16,19 @@ from stages.env.config import check_pair, default_config, load_config
 SKELETON = pairs.ROOT / "tests" / "assets" / "skeleton_hand" / "hand.yaml"
 
 # the values the env's Python branches on hand and task gave before they moved to hand.yaml and the
-# task modules (stages/env/config.py at 1f4f0b7): the four pairs' env must be unchanged
+# task modules (stages/env/config.py at 1f4f0b7): the four pairs' env must be unchanged, but for
+# the screwdriver's CoM range, which since then moves along the tool's axis only (README, domain
+# randomisation: off the axis it rolls the lying tool)
 BEFORE = {
     "leap": dict(solver_iterations=4, ls_iterations=8, alpha_finger=0.3, action_l2=0.0, fingertip_table_force=-1.0,
                  friction_robot=[0.7, 1.3], finger_offset=0.03,
                  object_scale={"scissors": 2.0, "screwdriver": 1.5},
-                 object_com={"scissors": [0.025, 0.01, 0.005], "screwdriver": [0.005, 0.03, 0.005]},
+                 object_com={"scissors": [0.025, 0.01, 0.005], "screwdriver": [0.0, 0.03, 0.0]},
                  object_geom_scale={"scissors": None, "screwdriver": None}),
     "wuji": dict(solver_iterations=6, ls_iterations=12, alpha_finger=0.25, action_l2=0.5, fingertip_table_force=10.0,
                  friction_robot=[0.5, 1.5], finger_offset=0.0,
                  object_scale={"scissors": 1.0, "screwdriver": 1.0},
-                 object_com={"scissors": [0.012, 0.005, 0.002], "screwdriver": [0.005, 0.02, 0.005]},
+                 object_com={"scissors": [0.012, 0.005, 0.002], "screwdriver": [0.0, 0.02, 0.0]},
                  object_geom_scale={"scissors": {"xy": [1.0, 1.05], "z": [0.95, 1.0]},
                                     "screwdriver": {"xy": [1.0, 1.05], "z": [1.0, 1.0]}}),
 }
@@ -66,6 +68,7 @@ def test_a_hand_by_path_gets_its_yaml_values_and_the_task_ranges_at_its_scale(tm
     assert a.pop("hand") == "leapcopy" and b.pop("hand") == "leap"
     # the copy has no training recipe (configs/screwdriver-leap.yaml is the leap pair's): only that differs
     b["support"]["enabled"], b["termination"]["keypoint_error"], b["curriculum"] = False, 0.15, a["curriculum"]
+    b["support"]["start"] = 1.0
     b["reward"]["terms"]["contacts"]["weight"] = 0.0
     b["rsi"]["failure_weight"] = 0.0
     assert a == b

@@ -194,7 +194,8 @@ TASK = Task(
     synth_motion=synth_motion,
     # (-y_body) . z_world for upright, accumulated twist about world +z [rad]
     success={"screwdriver_upright_dot": 0.9, "screwdriver_spin": float(2 * np.pi)},
-    randomization={"object_com": [0.005, 0.02, 0.005], "object_geom_scale": {"xy": [1.0, 1.05], "z": [1.0, 1.0]}},
+    # the CoM along the axis only: a body of revolution, whose CoM off the axis would roll it
+    randomization={"object_com": [0.0, 0.02, 0.0], "object_geom_scale": {"xy": [1.0, 1.05], "z": [1.0, 1.0]}},
     env_success_init=env_success_init,
     env_success_update=env_success_update,
     trajectory_success=trajectory_success,

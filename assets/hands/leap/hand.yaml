@@ -97,9 +97,12 @@ env:
     friction_robot: [0.7, 1.3]
     finger_offset: 0.03  # +- rad on the finger targets: the LEAP hand's calibration error
   tasks:
-    # CoM uncertainty of the printed tools (+- m per body axis) and no geometry scaling
+    # CoM uncertainty of the printed tools (+- m per body axis) and no geometry scaling; the
+    # screwdriver is a body of revolution, so its CoM moves along its axis (body y) only: off the
+    # axis it would roll the lying tool away before the hand arrives, from a rest pose the demo
+    # shows it holding (README "Tracking environment", domain randomisation)
     scissors: {randomize: {object_com: [0.025, 0.01, 0.005], object_geom_scale: null}}
-    screwdriver: {randomize: {object_com: [0.005, 0.03, 0.005], object_geom_scale: null}}
+    screwdriver: {randomize: {object_com: [0.0, 0.03, 0.0], object_geom_scale: null}}
 
 # How `python -m stages.common.models.urdf_check LEAP_Hand_Sim_robot.urdf --hand leap` compares this
 # model with the official URDF (leap-hand/LEAP_Hand_Sim): its joints are the motor ids "0".."15";
