@@ -4,8 +4,9 @@
 #   bash benchmarks/gpu_train.sh SECONDS PAIR[:RESUME.npz] ...
 # Each pair runs one chain link (regrind-train --continue) with its recipe
 # (stages/{env,train}/configs/<pair>.yaml) from runs/<pair>/{reference.npz,scene.xml}: it continues
-# ${OUT:-runs/train}/<pair>/policy.npz where a previous link left it (a second call on a warm
-# machine), else resumes RESUME.npz, else starts from scratch, and stops at the first evaluation
+# ${OUT:-runs/train}/<pair>/policy.npz where a previous link left it (a second call on a machine
+# that kept that folder; a lent machine re-sent the tree for each call may not), else resumes
+# RESUME.npz (a committed checkpoint), else starts from scratch, and stops at the first evaluation
 # after SECONDS of training. The run lands in ${OUT:-runs/train}/<pair>/ (policy.npz,
 # train_state.npz, metrics.jsonl, training.png, train.log) with record.json (card, wall time,
 # command; train.log keeps every link's output, record.json is the last link's). With PACK=DIR,
