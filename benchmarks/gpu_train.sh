@@ -6,7 +6,8 @@
 # (stages/{env,train}/configs/<pair>.yaml) from runs/<pair>/{reference.npz,scene.xml}: it continues
 # ${OUT:-runs/train}/<pair>/policy.npz where a previous link left it (a second call on a machine
 # that kept that folder; a lent machine re-sent the tree for each call may not), else resumes
-# RESUME.npz (a committed checkpoint), else starts from scratch, and stops at the first evaluation
+# RESUME.npz, else checkpoints/<pair>/policy.npz (committed; ../checkpoints from .clean/), else
+# starts from scratch, and stops at the first evaluation
 # after SECONDS of training. The run lands in ${OUT:-runs/train}/<pair>/ (policy.npz,
 # train_state.npz, metrics.jsonl, training.png, train.log) with record.json (card, wall time,
 # command; train.log keeps every link's output, record.json is the last link's). With PACK=DIR,
@@ -24,6 +25,11 @@ for spec in "$@"; do
   pair=${spec%%:*}
   resume=""
   [[ $spec == *:* ]] && resume=${spec#*:}
+  # without RESUME, a chain continues from its committed checkpoint (checkpoints/<pair>/, beside
+  # .clean/ or in this checkout) where there is one: a lent machine starts bare
+  for ckpt in ../checkpoints/$pair/policy.npz checkpoints/$pair/policy.npz; do
+    [[ -z $resume && -f $ckpt ]] && resume=$ckpt
+  done
   out="$out_root/$pair"
   mkdir -p "$out"
   cmd=(python3 -m stages.train.cli "runs/$pair/reference.npz" --scene "runs/$pair/scene.xml" --out "$out"

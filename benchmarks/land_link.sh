@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Land what GPU links handed back (gpu_train.sh with PACK=$OUT): unpack each pair's folder,
+# summarise its links (benchmarks/results/train_link_<pair>_<card>.json, link_record.py) and make
+# its last checkpoint the pair's committed one (checkpoints/<pair>/: policy.npz, train_state.npz,
+# metrics.jsonl, training.png, record.json, train.log), which the next link resumes on a fresh
+# machine; a returned compilation cache goes to .gpu/jax_cache (carry it to the same card).
+#   bash benchmarks/land_link.sh FILES_DIR COMMIT PAIR ...
+set -euo pipefail
+cd "$(dirname "$0")/.."
+[[ $# -ge 3 ]] || { echo "usage: bash benchmarks/land_link.sh FILES_DIR COMMIT PAIR ..." >&2; exit 2; }
+src=$1 commit=$2
+shift 2
+py=.venv/bin/python
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+for pair in "$@"; do
+  compgen -G "$src/$pair.tar.*" >/dev/null || { echo "$src: no $pair.tar.* pieces" >&2; exit 2; }
+  cat "$src/$pair".tar.* | tar x -C "$tmp"
+  run="$tmp/$pair"
+  [[ -f $run/record.json && -f $run/policy.npz ]] || { echo "$src/$pair.tar.*: no record.json or policy.npz" >&2; exit 2; }
+  card=$($py -c 'import json, sys; sys.path.insert(0, "benchmarks"); from results_files import slug
+print(slug(json.load(open(sys.argv[1]))["device"]))' "$run/record.json")
+  out="benchmarks/results/train_link_${pair//-/_}_$card.json"
+  $py benchmarks/link_record.py "$run" --pair "$pair" --commit "$(git rev-parse "$commit")" --out "$out"
+  dest="checkpoints/$pair"
+  mkdir -p "$dest"
+  for f in policy.npz train_state.npz metrics.jsonl training.png record.json; do
+    [[ -f $run/$f ]] && cp "$run/$f" "$dest/$f.tmp" && mv "$dest/$f.tmp" "$dest/$f"
+  done
+  grep -v '^WARNING' "$run/train.log" > "$dest/train.log" || true  # pip's notes on a reused /tmp/site
+  echo "landed $pair: $dest/ and $out"
+done
+if compgen -G "$src/jax_cache.tar.*" >/dev/null; then
+  mkdir -p .gpu
+  cat "$src"/jax_cache.tar.* | tar x -C .gpu
+  echo "compilation cache: .gpu/jax_cache ($(du -sh .gpu/jax_cache | cut -f1))"
+fi
