@@ -30,6 +30,15 @@ for spec in "$@"; do
   for ckpt in ../checkpoints/$pair/policy.npz checkpoints/$pair/policy.npz; do
     [[ -z $resume && -f $ckpt ]] && resume=$ckpt
   done
+  # a committed checkpoint keeps its training state in pieces (land_link.sh): the bundle and the
+  # whole state go side by side in a seed folder, which --resume reads
+  if [[ -n $resume && ! -f ${resume%/*}/train_state.npz ]] && compgen -G "${resume%/*}/train_state.npz.part*" >/dev/null; then
+    seed="$out_root/seed/$pair"
+    mkdir -p "$seed"
+    cp "$resume" "$seed/policy.npz"
+    cat "${resume%/*}"/train_state.npz.part* > "$seed/train_state.npz"
+    resume="$seed/policy.npz"
+  fi
   out="$out_root/$pair"
   mkdir -p "$out"
   cmd=(python3 -m stages.train.cli "runs/$pair/reference.npz" --scene "runs/$pair/scene.xml" --out "$out"

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Land what GPU links handed back (gpu_train.sh with PACK=$OUT): unpack each pair's folder,
 # summarise its links (benchmarks/results/train_link_<pair>_<card>.json, link_record.py) and make
-# its last checkpoint the pair's committed one (checkpoints/<pair>/: policy.npz, train_state.npz,
-# metrics.jsonl, training.png, record.json, train.log), which the next link resumes on a fresh
+# its last checkpoint the pair's committed one (checkpoints/<pair>/: policy.npz, train_state.npz in
+# 4 MB pieces, metrics.jsonl, training.png, record.json, train.log), which the next link resumes on a fresh
 # machine; a returned compilation cache goes to .gpu/jax_cache (carry it to the same card).
 #   bash benchmarks/land_link.sh FILES_DIR COMMIT PAIR ...
 set -euo pipefail
@@ -24,9 +24,13 @@ print(slug(json.load(open(sys.argv[1]))["device"]))' "$run/record.json")
   $py benchmarks/link_record.py "$run" --pair "$pair" --commit "$(git rev-parse "$commit")" --out "$out"
   dest="checkpoints/$pair"
   mkdir -p "$dest"
-  for f in policy.npz train_state.npz metrics.jsonl training.png record.json; do
+  for f in policy.npz metrics.jsonl training.png record.json; do
     [[ -f $run/$f ]] && cp "$run/$f" "$dest/$f.tmp" && mv "$dest/$f.tmp" "$dest/$f"
   done
+  # the training state (~15 MB for 4096 envs) is kept as 4 MB pieces: no tracked file over 5 MB;
+  # gpu_train.sh puts them back together before it resumes
+  rm -f "$dest"/train_state.npz "$dest"/train_state.npz.part*
+  split -b 4M -d -a 2 "$run/train_state.npz" "$dest/train_state.npz.part"
   grep -v '^WARNING' "$run/train.log" > "$dest/train.log" || true  # pip's notes on a reused /tmp/site
   echo "landed $pair: $dest/ and $out"
 done
