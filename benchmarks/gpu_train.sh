@@ -67,9 +67,10 @@ for spec in "$@"; do
     tar cf - -C "$out_root" "$pair" | split -b 15M - "$PACK/$pair.tar."
   fi
 done
-# the compiled programs come back too (where they fit: at most 30 MB), so the next fresh machine of
-# the same card can be handed them (carry .gpu/jax_cache after `cat jax_cache.tar.* | tar x -C .gpu`)
-# and skip the ~2 minutes of compiling that a fresh link otherwise pays
+# the compiled programs come back too (where they fit: at most 30 MB), so that the next fresh
+# machine of the same card can be handed them (carry .gpu/jax_cache; land_link.sh unpacks it there)
+# instead of compiling again (~1 of a fresh link's first 2 minutes; whether a carried cache is hit
+# is not measured yet)
 cache=${JAX_COMPILATION_CACHE_DIR:-}
 if [[ -n ${PACK:-} && -d $cache ]]; then
   size=$(du -sm "$cache" | cut -f1)
