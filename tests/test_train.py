@@ -261,6 +261,10 @@ def test_evaluate_policy_report(pair, trained, tmp_path):
     assert d["keypoint_error_mean_m"] == pytest.approx(lift, abs=0.01)
     assert d["keypoint_error_p95_m"] >= d["keypoint_error_median_m"]
     assert d["episode_length_mean_s"] == pytest.approx(15 * 4 / 120)
+    # the object rests on the table while the reference lifts it: its highest point stays at the
+    # reference's first height, where a lift would show as a gain of centimetres
+    assert np.allclose(d["episode_object_lift_max_m"], 0.0, atol=0.002)
+    assert d["object_lift_max_mean_m"] == pytest.approx(np.mean(d["episode_object_lift_max_m"]))
     assert rep.meta["policy"].endswith("policy.npz") and rep.meta["settings"] == "evaluation"
     assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
     # one of --policy / --zero-residual

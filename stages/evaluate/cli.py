@@ -105,9 +105,11 @@ def main(reference: Path, policy: Path | None, zero_residual: bool, out: Path, n
     if rollouts is not None:
         click.echo(f"wrote {rollouts}")
     ends = ", ".join(f"{k} {v}" for k, v in summary["ends"].items() if v)
+    lift = summary.get("object_lift_max_mean_m")
+    lifted = "" if lift is None else f", object lifted {1000 * lift:.1f} mm at most on average"
     click.echo(f"success {100 * summary['success_rate']:.0f} %, keypoint error mean "
                f"{1000 * summary['keypoint_error_mean_m']:.1f} mm (p95 {1000 * summary['keypoint_error_p95_m']:.1f}), "
-               f"episodes {summary['episode_length_mean_s']:.2f} s on average; ends: {ends}")
+               f"episodes {summary['episode_length_mean_s']:.2f} s on average{lifted}; ends: {ends}")
     click.echo(f"wrote {out} and {png}")
 
 

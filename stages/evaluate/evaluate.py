@@ -28,6 +28,9 @@ class Rollouts:
     dt: float  # policy step [s]
     qpos: np.ndarray | None = None  # (N, S, nq): the state each policy step ended in (NaN after the episode)
     ref_index: np.ndarray | None = None  # (N, S) reference frame each step tracked (-1 after the episode)
+    # (N,) [m] the object's highest point over the episode above the reference's first object height:
+    # a policy that starts to grip lifts the tool before it tracks it, which success and length miss
+    object_lift: np.ndarray | None = None
 
     def trajectories(self, layout) -> dict[str, np.ndarray]:
         """Per episode and policy step: object_pos (N, S, 3), object_quat (N, S, 4, wxyz),
@@ -82,9 +85,11 @@ def rollout(env, num_episodes: int, seed: int = 0, policy=None) -> Rollouts:
         term[hit] = t
     qpos = np.where(alive[..., None], recs["qpos"], np.nan).transpose(1, 0, 2)
     ref_index = np.where(alive, recs["ref_index"], -1).T.astype(np.int32)
+    z0 = float(np.asarray(env.ref.frames["object_pos"])[0, 2])
+    lift = np.nanmax(qpos[..., env.layout.object_qadr + 2], axis=1) - z0  # every episode runs >= 1 step
     return Rollouts(keypoint_error=err, length=length, success=recs["success"][last, cols] > 0.5,
                     termination=term.astype(str), reward=np.where(alive, recs["reward"], 0.0).sum(axis=0),
-                    dt=float(env.dt), qpos=qpos, ref_index=ref_index)
+                    dt=float(env.dt), qpos=qpos, ref_index=ref_index, object_lift=lift)
 
 
 def summarize(r: Rollouts) -> dict:
@@ -92,7 +97,7 @@ def summarize(r: Rollouts) -> dict:
     per_ep = np.nanmean(r.keypoint_error, axis=1)
     ends = {t: int((r.termination == t).sum()) for t in TERMINATIONS}
     ends["demo_end_or_time_limit"] = int((r.termination == "").sum())
-    return {
+    out = {
         "num_episodes": int(len(r.length)),
         "success_rate": float(r.success.mean()),
         "keypoint_error_mean_m": float(finite.mean()) if finite.size else float("nan"),
@@ -106,6 +111,10 @@ def summarize(r: Rollouts) -> dict:
         "episode_reward": [float(x) for x in r.reward],
         "ends": ends,
     }
+    if r.object_lift is not None:
+        out["episode_object_lift_max_m"] = [float(x) for x in r.object_lift]
+        out["object_lift_max_mean_m"] = float(np.mean(r.object_lift))
+    return out
 
 
 def plot_rollouts(r: Rollouts, title: str, path: str | Path) -> Path:
