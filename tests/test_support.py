@@ -92,3 +92,22 @@ def test_level_update_is_success_gated():
     err = np.array([0.0, 0.005, 0.05, 0.1, 0.001])  # the third tracked too badly to count
     new = np.asarray(support.update_level(lv, done, early, covered, err, c))
     np.testing.assert_allclose(new, [0.5, 0.5 * 0.85 ** 0.5, 0.5, 0.52, 1.0], rtol=1e-6)
+
+
+def test_scale_free_up_step_settles_at_the_same_success_at_every_level():
+    c = default_config("scissors", "leap").support
+    c.up, c.up_scale = 0.002, 0.15
+    lv = np.array([0.08, 0.01, 0.95])
+    ones = np.ones(3, bool)
+    new = np.asarray(support.update_level(lv, ones, ones, np.full(3, 0.2), np.zeros(3), c))
+    np.testing.assert_allclose(new, [0.08 * 1.15 + 0.002, 0.01 * 1.15 + 0.002, 1.0], rtol=1e-6)
+    # the balance p * down * L = (1 - p) * (up_scale * L + up) for a fully covering success rate p
+    for level in (0.08, 0.02):
+        p = (c.up_scale * level + c.up) / (c.down * level + c.up_scale * level + c.up)
+        grow = (1 - p) * (np.asarray(support.update_level(np.array([level]), ones[:1], ones[:1], np.ones(1),
+                                                         np.zeros(1), c))[0] - level)
+        fall = p * (level - np.asarray(support.update_level(np.array([level]), ones[:1], ~ones[:1], np.ones(1),
+                                                            np.zeros(1), c))[0])
+        assert grow == pytest.approx(fall, rel=1e-5)
+        p_fixed = 0.02 / (c.down * level + 0.02)  # the same balance with a fixed +0.02
+        assert 0.5 < p < 0.63 and p <= p_fixed  # p_fixed: 0.62 at 0.08, 0.87 at 0.02

@@ -23,9 +23,17 @@ and gone below ~0.02.
 The level lives in ``state.info['support']`` and survives the env's resets. At an episode's end it
 moves by the episode's verdict: down by the factor (1 - down) ** covered (covered: the fraction of
 the demo the episode ran through) when the episode reached the demo's end (or its step limit)
-without an early termination and with mean keypoint error below ``success_error``; up by ``up``
-when it ended early; clipped to [0, 1]. Multiplicative decay slows as the level nears 0, where
-each step matters most; the up-step brings support back to envs whose episodes collapse.
+without an early termination and with mean keypoint error below ``success_error``; up to
+level * (1 + up_scale) + up when it ended early; clipped to [0, 1]. Multiplicative decay slows as
+the level nears 0, where each step matters most; the up-step brings support back to envs whose
+episodes collapse.
+
+Why the up-step can scale with the level (``up_scale``): with a purely additive up-step the level
+settles where p * down * level = (1 - p) * up for the envs' success fraction p, so at level 0.08
+it holds at p ~ 0.62 (down 0.15, up 0.02: what the screwdriver-leap link plateaued at) and must
+reach p ~ 0.87 to pass 0.02, where a policy trained for full gravity without support needs
+practice most. A scale-free up-step (up small, up_scale ~ down) settles at about the same p at
+every level, so the level keeps falling wherever half the episodes succeed.
 """
 
 from __future__ import annotations
@@ -71,5 +79,5 @@ def update_level(level, done, early, covered, mean_error, cfg):
     episode ran through (0..1); mean_error: its mean object keypoint error [m]."""
     good = done & ~early & (mean_error < cfg.success_error)
     new = jnp.where(good, level * (1.0 - cfg.down) ** covered, level)
-    new = jnp.where(done & early, level + cfg.up, new)
+    new = jnp.where(done & early, level * (1.0 + cfg.up_scale) + cfg.up, new)
     return jnp.clip(new, 0.0, 1.0)

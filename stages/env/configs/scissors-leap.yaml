@@ -7,6 +7,10 @@ support:
   # within 6 mm (sag 5 mm at 0.3), and the 2 cm success gate lets it fall to ~0.15 with nothing
   # learned (benchmarks/support_levels.py); from 1.0 that stretch took ~90 of ~600 iterations
   start: 0.3
+  # a failure raises the level by 15 % of itself (+0.002) rather than by a fixed 0.02: the fixed
+  # step held the screwdriver-leap link at 0.08 with 62 % of its episodes succeeding (support.py)
+  up: 0.002
+  up_scale: 0.15
 # The support's gravity compensation fades with it, so gravity is full from the first step instead
 # of the fixed 130k-step ramp (which a 30-GPU-minute budget, ~36k steps per env, never finishes).
 curriculum:
