@@ -30,17 +30,20 @@ for spec in "$@"; do
   for ckpt in ../checkpoints/$pair/policy.npz checkpoints/$pair/policy.npz; do
     [[ -z $resume && -f $ckpt ]] && resume=$ckpt
   done
-  # a committed checkpoint keeps its training state in pieces (land_link.sh): the bundle and the
-  # whole state go side by side in a seed folder, which --resume reads
-  if [[ -n $resume && ! -f ${resume%/*}/train_state.npz ]] && compgen -G "${resume%/*}/train_state.npz.part*" >/dev/null; then
-    seed="$out_root/seed/$pair"
-    mkdir -p "$seed"
-    cp "$resume" "$seed/policy.npz"
-    cat "${resume%/*}"/train_state.npz.part* > "$seed/train_state.npz"
-    resume="$seed/policy.npz"
-  fi
   out="$out_root/$pair"
   mkdir -p "$out"
+  # a committed checkpoint keeps its training state in pieces (land_link.sh): on a machine where
+  # this pair's folder is empty, the checkpoint is put back together there (bundle, whole state,
+  # metrics.jsonl, train.log), so the link continues it in place and the chain's metrics and plot
+  # keep every earlier link's rows (a --resume of another folder would start them afresh)
+  ckdir=${resume%/*}
+  if [[ -n $resume && ! -f $out/policy.npz && ! -f $ckdir/train_state.npz ]] \
+     && compgen -G "$ckdir/train_state.npz.part*" >/dev/null; then
+    cp "$resume" "$out/policy.npz"
+    cat "$ckdir"/train_state.npz.part* > "$out/train_state.npz"
+    for f in metrics.jsonl train.log; do [[ -f $ckdir/$f ]] && cp "$ckdir/$f" "$out/$f"; done
+    resume=""
+  fi
   cmd=(python3 -m stages.train.cli "runs/$pair/reference.npz" --scene "runs/$pair/scene.xml" --out "$out"
        --max-walltime "$secs" --continue ${resume:+--resume "$resume"})
   (
