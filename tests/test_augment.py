@@ -63,7 +63,7 @@ def _smooth_reference(T=241, rate=120.0):
 
 
 def test_velocities_match_finite_differences():
-    from stages.env.reference import object_velocities
+    from stages.common.geometry import object_velocities
 
     t, p, q, _ = _smooth_reference()
     v, om = object_velocities(t, p, q)

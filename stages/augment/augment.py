@@ -10,16 +10,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from stages.common import augmentation as aug
-from stages.common.geometry import object_velocities
+from stages.common.geometry import reference_object_velocities
 
 OUT_FIELDS = ("qpos", "object_pos", "object_quat", "object_lin_vel", "object_ang_vel", "object_keypoints",
               "wrist_pos", "wrist_quat")
 
 
 def reference_frames(arrays: dict) -> dict:
-    """The per-frame arrays `augment_frame` reads, with object velocities by central differences."""
-    lin, ang = object_velocities(np.asarray(arrays["t"], float), np.asarray(arrays["object_pos"], float),
-                                 np.asarray(arrays["object_quat"], float))
+    """The per-frame arrays `augment_frame` reads, with the env's object velocities
+    (`reference_object_velocities`: central differences, zero while the object rests)."""
+    lin, ang = reference_object_velocities(np.asarray(arrays["t"], float), np.asarray(arrays["object_pos"], float),
+                                           np.asarray(arrays["object_quat"], float), arrays["object_keypoints"])
     keys = ("qpos", "wrist_pos", "wrist_quat", "object_pos", "object_quat", "object_keypoints")
     frames = {k: jnp.asarray(np.asarray(arrays[k], np.float64), jnp.float32) for k in keys}
     frames["object_lin_vel"] = jnp.asarray(lin, jnp.float32)

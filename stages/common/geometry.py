@@ -159,3 +159,32 @@ def object_velocities(t: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> tuple
                     aw * by - ax * bz + ay * bw + az * bx,
                     aw * bz + ax * by - ay * bx + az * bw], -1)
     return v, 2.0 * vec
+
+
+# Mean keypoint displacement [m] from the first frame below which a captured object counts as
+# still resting: the triangulated tools wander 1.3-3.5 mm while they lie on the table (synthetic
+# captures of all four pairs) and leave it by more than 5 mm only within 0.1 s of the pickup.
+REST_TOLERANCE_M = 0.005
+
+
+def resting_frames(keypoints: np.ndarray, tol: float = REST_TOLERANCE_M) -> int:
+    """How many leading frames the object rests in: until its keypoints (T, K, 3) first move a mean
+    of more than ``tol`` [m] from the first frame's (all T if they never do)."""
+    kp = np.asarray(keypoints, np.float64)
+    moved = np.linalg.norm(kp - kp[0], axis=-1).mean(-1) > tol
+    return int(np.argmax(moved)) if moved.any() else len(kp)
+
+
+def reference_object_velocities(t: np.ndarray, pos: np.ndarray, quat: np.ndarray,
+                                keypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The velocities an env resets the object to and rewards: central differences
+    (`object_velocities`), zero while the object rests (`resting_frames`). Why: differences of a
+    capture's noise give a resting tool 2-3 cm/s, and a body of revolution on a table (the
+    screwdriver, no rolling resistance in the model) keeps rolling at that speed: reset so at the
+    demo's start, the LEAP screwdriver rolled 67 degrees and 28 mm away before the hand reached it,
+    where the reference's lies still."""
+    v, w = object_velocities(t, pos, quat)
+    n = resting_frames(keypoints)
+    v[:n] = 0.0
+    w[:n] = 0.0
+    return v, w

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 # what regrind-augment shares with the env lives in stages/common
-from stages.common.geometry import object_velocities
+from stages.common.geometry import reference_object_velocities
 from stages.common.rates import REFERENCE_RATE_HZ
 from stages.common.scene_layout import SceneLayout, scene_layout  # noqa: F401 - scene_layout re-exported
 
@@ -73,7 +73,7 @@ def from_arrays(arrays: dict, meta: dict, layout: SceneLayout) -> Reference:
     qpos = np.asarray(arrays["qpos"], dtype=np.float64)
     if qpos.shape[1] != layout.nq:
         raise ValueError(f"reference qpos has {qpos.shape[1]} columns, the scene has nq = {layout.nq}")
-    lin, ang = object_velocities(t, arrays["object_pos"], arrays["object_quat"])
+    lin, ang = reference_object_velocities(t, arrays["object_pos"], arrays["object_quat"], arrays["object_keypoints"])
     frames = {
         "qpos": qpos,
         "wrist_pos": arrays["wrist_pos"],
