@@ -193,7 +193,7 @@ class _Obj:
 def test_prepare_inputs_scales_about_the_table_pivot(skeleton):
     hand, _ = skeleton
     d = _demo()
-    inp = prepare_inputs(d, _Obj(), hand, scale=2.0)
+    inp = prepare_inputs(d, _Obj(), hand, scale=2.0, settle=False)
     assert len(inp.t) == int((d.t[-1] - d.t[0]) * 120) + 1
     assert np.allclose(inp.pivot, [0.3, 0.1, 0.0])
     # object at z 0.01 -> 0.02 (table stays at z = 0), xy fixed; keypoints scaled about the pivot
@@ -207,7 +207,7 @@ def test_nan_hand_keypoints_are_an_error_naming_the_frames(skeleton):
     d = _demo()
     d.hand_keypoints[5, 8] = np.nan
     with pytest.raises(InputError, match=r"NaN.*: 1[6-9]|NaN.*: 2[0-4]"):
-        prepare_inputs(d, _Obj(), hand, scale=1.0)
+        prepare_inputs(d, _Obj(), hand, scale=1.0, settle=False)
 
 
 def test_phase_detection():

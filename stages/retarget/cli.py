@@ -30,7 +30,8 @@ def load_scene_model(task: str, hand_name: str, scene_path: str | None):
     from .model import SceneModel
 
     hand = load_hand_config(hand_name)
-    obj = load_object(task, float(hand.object_scale[task]))
+    # the scene's object (its masses too: where it rests depends on them, rest.py)
+    obj = load_object(task, float(hand.object_scale[task]), density=hand.object_density.get(task))
     scene = load_scene(task, hand, scene_path, visual=True)
     if scene.path is not None:
         from stages.common.scene_check import check_scene_for_pair

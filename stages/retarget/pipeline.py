@@ -16,6 +16,7 @@ from stages.common.rates import REFERENCE_RATE_HZ
 
 from .mesh import InteractionMesh, smoothed_adjacency
 from .model import SceneModel, keypoint_map
+from .rest import apply_offset, offset_angle_deg, rest_offset
 from .solver import RetargetConfig, RetargetResult, retarget_interaction_mesh
 
 METHODS = ("interaction-mesh", "ik", "ik-project")
@@ -36,6 +37,8 @@ class RetargetInputs:
     scale: float
     pivot: np.ndarray                   # (3,) the fixed point of the scaling
     keypoint_names: list[str]
+    # the body-frame offset (d_pos [m], d_quat wxyz) that put the object at its own rest (rest.py), or None
+    rest_offset: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def scale_about(points: np.ndarray, pivot: np.ndarray, s: float) -> np.ndarray:
@@ -43,11 +46,13 @@ def scale_about(points: np.ndarray, pivot: np.ndarray, s: float) -> np.ndarray:
 
 
 def prepare_inputs(demo: Demo, obj, hand, scale: float, rate_hz: float = REFERENCE_RATE_HZ, frames: int | None = None,
-                   source: str | None = None) -> RetargetInputs:
+                   source: str | None = None, settle: bool = True) -> RetargetInputs:
     """Resample ``demo`` to ``rate_hz``, check the used hand keypoints for NaN, and scale the human
     keypoints and object position by ``scale / demo.object_scale`` about the pivot
     (x0, y0, 0): the object's first position projected on the table, so the table stays at z = 0.
-    ``obj`` is the ObjectModel at the pair's scale (its keypoints are already scaled)."""
+    ``obj`` is the ObjectModel at the pair's scale (its keypoints are already scaled, its masses
+    the scene's). ``settle``: move the object's trajectory by the body-frame offset that puts its
+    first pose at the object's own rest (`rest.py`), where the demo starts with it lying still."""
     if demo.hand_keypoints is None:
         raise InputError(source, "/hand/keypoints", "the demo has no hand keypoints to retarget")
     d = demo if abs(demo.rate_hz - rate_hz) < 1e-9 else resample(demo, rate_hz)
@@ -72,10 +77,14 @@ def prepare_inputs(demo: Demo, obj, hand, scale: float, rate_hz: float = REFEREN
     else:
         joint_for_kp = np.zeros(T) if joint is None else joint
     okp = obj.keypoints_world(pos_s, quat, joint_for_kp)
+    offset = rest_offset(obj, pos_s, quat, okp) if settle else None
+    if offset is not None:
+        pos_s, quat = apply_offset(pos_s, quat, *offset)
+        okp = obj.keypoints_world(pos_s, quat, joint_for_kp)
     return RetargetInputs(t=np.asarray(d.t[:T], float), object_qpos=np.concatenate([pos_s, quat], 1),
                           object_joint=joint if obj.hinge is not None else None, object_keypoints=okp,
                           human_keypoints=hk21_s[:, idx], human_keypoints21=hk21_s, scale=s, pivot=pivot,
-                          keypoint_names=names)
+                          keypoint_names=names, rest_offset=offset)
 
 
 def retarget_config(task: str, hand=None, **overrides) -> RetargetConfig:
@@ -201,6 +210,10 @@ def reference_meta(task: str, hand, method: str, inp: RetargetInputs, model: Sce
         "fingertip_sites": _fingertips(hand), "pickup_index": int(pickup), "use_index": int(use),
         "flagged_frames": [int(i) for i in np.nonzero(res.flagged)[0]],
         "scale_pivot": [float(x) for x in inp.pivot],
+        # the body-frame offset that put the captured object at the robot object's own rest (rest.py)
+        "object_rest_offset": None if inp.rest_offset is None else {
+            "pos_m": [float(x) for x in inp.rest_offset[0]], "quat_wxyz": [float(x) for x in inp.rest_offset[1]],
+            "angle_deg": offset_angle_deg(inp.rest_offset[1])},
         "variable_names": list(model.var_names),
         # unlimited joints as +-1e9 (JSON has no infinity)
         "variable_range": [[float(max(a, -1e9)), float(min(b, 1e9))] for a, b in zip(model.lower, model.upper, strict=True)],
