@@ -21,11 +21,18 @@ from scipy.spatial.transform import Rotation
 from stages.common.geometry import mat_to_quat
 
 
+def _part_origins(obj) -> dict[str, np.ndarray]:
+    """Each part's frame origin in the root frame with the hinge closed (the child's frame is then
+    the parent's, moved to the hinge)."""
+    offset = {obj.parts[0]: np.zeros(3)}
+    if obj.hinge is not None:
+        offset[obj.hinge.child] = offset[obj.hinge.parent] + obj.hinge.pos
+    return offset
+
+
 def _capsule_points(obj) -> tuple[np.ndarray, np.ndarray]:
     """The capsules' end points (N, 3) in the root frame with the hinge closed, and their radii (N,)."""
-    offset = {obj.parts[0]: np.zeros(3)}
-    if obj.hinge is not None:  # closed hinge: the child's frame is the parent's, moved to the hinge
-        offset[obj.hinge.child] = offset[obj.hinge.parent] + obj.hinge.pos
+    offset = _part_origins(obj)
     pts, rad = [], []
     for p in obj.part_info:
         for c in p.capsules:
@@ -35,9 +42,7 @@ def _capsule_points(obj) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _center_of_mass(obj) -> np.ndarray:
-    offset = {obj.parts[0]: np.zeros(3)}
-    if obj.hinge is not None:
-        offset[obj.hinge.child] = offset[obj.hinge.parent] + obj.hinge.pos
+    offset = _part_origins(obj)
     m = np.array([p.mass for p in obj.part_info])
     c = np.array([p.com + offset[p.name] for p in obj.part_info])
     return (m[:, None] * c).sum(0) / m.sum()
