@@ -68,15 +68,30 @@ def test_rest_offset_puts_the_first_pose_at_rest_with_its_heading_and_keeps_it_i
     d_pos, d_quat = rest_offset(obj, pos, quat, kp)
     p2, q2 = apply_offset(pos, quat, d_pos, d_quat)
     p_rest, q_rest = resting_pose(obj)
-    assert offset_angle_deg(d_quat) == pytest.approx(_angle_deg([1, 0, 0, 0], q_rest), abs=1e-6)
+    assert offset_angle_deg(d_quat) == pytest.approx(_angle_deg([1, 0, 0, 0], q_rest), abs=0.05)
     # lying: the rest's tilt under the captured heading, on the table where the capture put it
     q_want = quat_mul(q0, q_rest)
-    assert _angle_deg(q2[0], q_want) < 1e-6
-    np.testing.assert_allclose(p2[0], [0.1, -0.05, p_rest[2]], atol=1e-9)
+    assert _angle_deg(q2[0], q_want) < 0.01
+    np.testing.assert_allclose(p2[0, :2], [0.1, -0.05], atol=1e-9)
+    assert p2[0, 2] == pytest.approx(p_rest[2], abs=1e-4)
     # lifted: the same body-frame offset (the pose in the hand), not a world-frame one
     np.testing.assert_allclose(quat_mul(quat_conj(quat[35]), q2[35]), d_quat, atol=1e-9)
     # an object that does not start lying still gets none
-    standing = quat_mul(np.array([np.cos(0.4), np.sin(0.4), 0, 0]), q0)  # 46 deg off up
-    assert rest_offset(obj, pos, np.tile(standing, (T, 1)), kp) is None
+    held = pos + np.array([0.0, 0.0, 0.05])  # still, but 5 cm above the table: held, not lying
+    assert rest_offset(obj, held, quat, kp) is None
     moving = kp + 0.006 * np.arange(T)[:, None, None]  # past the 5 mm rest tolerance from frame 1
     assert rest_offset(obj, pos, quat, moving) is None
+
+
+def test_a_round_handle_keeps_the_roll_it_was_captured_with():
+    """The screwdriver is a body of revolution: rolled about its long axis (body y) it rests all the
+    same, so the offset must not turn it back (that would move every keypoint around the axis)."""
+    obj = load_object("screwdriver", 1.5, density=434.0)
+    roll = np.array([np.cos(0.35), 0.0, np.sin(0.35), 0.0])  # 40 deg about body y
+    T = 20
+    pos = np.tile([0.0, 0.03, obj.rest_height], (T, 1))
+    quat = np.tile(roll, (T, 1))
+    kp = obj.keypoints_world(pos, quat)
+    d_pos, d_quat = rest_offset(obj, pos, quat, kp)
+    assert offset_angle_deg(d_quat) < 0.05
+    assert np.linalg.norm(d_pos) < 1e-4

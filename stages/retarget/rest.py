@@ -8,12 +8,14 @@ simulator drops its object into its own rest at once, ~8 mm of keypoint error of
 before the hand arrives, and the retargeted grasp meets a tool that is not where it was planned.
 
 So the retargeter moves the object's whole trajectory by one constant body-frame offset D that
-takes the first captured pose to the robot object's rest (`stages.common.models.rest_pose`) with
-the same heading and the same body-origin position on the table: while it lies still the object
+takes the first captured pose to the robot object's rest nearest to it (`resting_pose` tipped from
+that pose about its body x and y: the heading and a round handle's roll stay) with the same
+body-origin position on the table: while it lies still the object
 is at its rest, and once lifted it moves as captured with the same offset in the hand, where the
 hand is retargeted to it. (A tilt about the scissors' blade axis leaves that axis, which their
 success criterion reads, unchanged.) Applied only where the demo starts with the object lying
-still (its first frames rest and its body z is within 30 degrees of up).
+still: its first frames rest, its lowest point is within 1 cm of the table, and the rest it tips
+into is within 30 degrees of the first pose.
 """
 
 from __future__ import annotations
@@ -21,27 +23,28 @@ from __future__ import annotations
 import numpy as np
 
 from stages.common.geometry import mat_to_quat, quat_mul, quat_rotate, quat_to_mat, resting_frames
-from stages.common.models.rest_pose import resting_pose
+from stages.common.models.rest_pose import lowest_point, resting_pose
 
-MAX_LYING_TILT_RAD = np.deg2rad(30.0)  # a first pose tilted more than this is not "lying"
+# a first pose further than this from the rest it tips into is not the object lying on the table
+# (it is held, or stands on an end), and is left as captured
+MAX_REST_OFFSET_DEG = 30.0
 MIN_REST_FRAMES = 2
+# a first pose whose lowest point is higher than this above the table is held, not lying
+MAX_TABLE_GAP_M = 0.01
 
 
 def rest_offset(obj, pos: np.ndarray, quat: np.ndarray, keypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """The body-frame offset (d_pos (3,) [m], d_quat (4,) wxyz) from the first pose of (pos (T, 3),
-    quat (T, 4)) to ``obj``'s rest with that pose's heading and table position; None where the
+    quat (T, 4)) to ``obj``'s rest nearest to it at that pose's table position; None where the
     object does not start lying still (``keypoints`` (T, K, 3): whether it rests)."""
-    R0 = quat_to_mat(np.asarray(quat[0], float))
-    if resting_frames(keypoints) < MIN_REST_FRAMES or np.arccos(np.clip(R0[2, 2], -1, 1)) > MAX_LYING_TILT_RAD:
+    if resting_frames(keypoints) < MIN_REST_FRAMES or lowest_point(obj, pos[0], quat[0]) > MAX_TABLE_GAP_M:
         return None
-    p_rest, q_rest = resting_pose(obj)
-    Rr = quat_to_mat(q_rest)
-    yaw = np.arctan2(R0[1, 0], R0[0, 0]) - np.arctan2(Rr[1, 0], Rr[0, 0])  # the body x's heading kept
-    c, s = np.cos(yaw), np.sin(yaw)
-    Rt = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ Rr
-    pt = np.array([pos[0][0], pos[0][1], p_rest[2]])
-    d_pos = R0.T @ (pt - np.asarray(pos[0], float))
-    return d_pos, mat_to_quat(R0.T @ Rt)
+    R0 = quat_to_mat(np.asarray(quat[0], float))
+    pt, qt = resting_pose(obj, quat[0], pos[0][0], pos[0][1])
+    d_quat = mat_to_quat(R0.T @ quat_to_mat(qt))
+    if offset_angle_deg(d_quat) > MAX_REST_OFFSET_DEG:
+        return None
+    return R0.T @ (pt - np.asarray(pos[0], float)), d_quat
 
 
 def apply_offset(pos: np.ndarray, quat: np.ndarray, d_pos: np.ndarray, d_quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

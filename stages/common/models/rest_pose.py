@@ -8,9 +8,11 @@ capture that shows them lying flat asks the simulator for a pose it cannot hold,
 episode starts with the object ~8 mm of keypoint error off its reference.
 
 The pose minimises the height of the centre of mass above the lowest point of the capsules (the
-table then carries the object there) over tilts about body x and y, by a descent from the flat
-pose that moves to the lowest of eight neighbouring tilts and halves its step when none is
-lower: the nearest stable rest, as tipping from flat reaches it, not the lowest of all.
+table then carries the object there) over tilts about the body's x and y from a starting
+orientation (flat, or a captured one), by a descent that moves to the lowest of sixteen
+neighbouring tilts and halves its step when none is lower: the nearest stable rest, as tipping from the start reaches
+it, not the lowest of all. A direction in which the height does not change (a round handle
+rolling about its axis) is never moved along, so such a start keeps its roll.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stages.common.geometry import mat_to_quat
+from stages.common.geometry import mat_to_quat, quat_to_mat
 
 
 def _part_origins(obj) -> dict[str, np.ndarray]:
@@ -48,30 +50,49 @@ def _center_of_mass(obj) -> np.ndarray:
     return (m[:, None] * c).sum(0) / m.sum()
 
 
-def _tilt(a: float, b: float) -> np.ndarray:
-    return Rotation.from_euler("xy", [a, b]).as_matrix()
+# a tilt is taken only where it lowers the centre of mass by at least this much per radian: tipping
+# lowers it by centimetres per radian (the lever of the centre of mass over the support), while a
+# nearly neutral direction (a round handle's roll, a few micrometres over degrees) is left alone
+SLOPE_TOL = 3e-5  # [m/rad]
 
 
-def resting_pose(obj, x: float = 0.0, y: float = 0.0, tol: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+def lowest_point(obj, pos, quat) -> float:
+    """Height [m] of the lowest point of ``obj``'s capsules at the root pose (pos, quat wxyz), hinge closed."""
+    pts, rad = _capsule_points(obj)
+    R = quat_to_mat(np.asarray(quat, float))
+    return float(np.asarray(pos, float)[2] + ((pts @ R.T)[:, 2] - rad).min())
+
+
+def resting_pose(obj, quat0=(1.0, 0.0, 0.0, 0.0), x: float = 0.0, y: float = 0.0,
+                 tol: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
     """(pos (3,), quat (4,) wxyz) of ``obj`` (an ObjectModel) at rest on the table z = 0 with its
-    body origin above (x, y): the tilt (about body x, then y) [rad] found to within ``tol``."""
+    body origin above (x, y), tipped from the orientation ``quat0`` (wxyz; default flat, body z up)
+    about its body x and y, the tilts [rad] found to within ``tol``."""
     pts, rad = _capsule_points(obj)
     com = _center_of_mass(obj)
+    R0 = quat_to_mat(np.asarray(quat0, float))
+
+    def tilt(a, b):  # about the body's own x and y: a lying tool rests on lines along its body axes
+        return R0 @ Rotation.from_euler("xy", [a, b]).as_matrix()
 
     def height(a, b):  # the centre of mass above the lowest point of the capsules
-        R = _tilt(a, b)
+        R = tilt(a, b)
         return float((R @ com)[2] - ((pts @ R.T)[:, 2] - rad).min())
 
     a = b = 0.0
     h = height(a, b)
-    step = np.deg2rad(2.0)
-    moves = [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1) if i or j]
+    # small steps: a large one reaches a nearby lower tilt more cheaply through a neutral direction
+    # (a round handle's roll) than straight, and would turn a captured roll by degrees
+    step = np.deg2rad(0.1)
+    # sixteen directions: where the object lies on a line, only a tilt about that line lowers it
+    # at first, and a descent along fewer directions can stall on the kink beside it
+    moves = [(np.cos(k * np.pi / 8), np.sin(k * np.pi / 8)) for k in range(16)]
     while step > tol:
-        cand = min(((height(a + i * step, b + j * step), a + i * step, b + j * step) for i, j in moves))
-        if cand[0] < h - 1e-12:
+        cand = min((height(a + i * step, b + j * step), a + i * step, b + j * step) for i, j in moves)
+        if cand[0] < h - SLOPE_TOL * step:
             h, a, b = cand
         else:
             step *= 0.5
-    R = _tilt(a, b)
+    R = tilt(a, b)
     z = -((pts @ R.T)[:, 2] - rad).min()
     return np.array([x, y, z]), mat_to_quat(R)
