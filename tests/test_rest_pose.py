@@ -6,15 +6,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from stages.common.geometry import quat_conj, quat_mul, quat_to_mat
+from stages.common.geometry import quat_angle, quat_conj, quat_mul, quat_to_mat
 from stages.common.models.objects import add_object, load_object
 from stages.common.models.rest_pose import resting_pose
 from stages.retarget.rest import apply_offset, offset_angle_deg, rest_offset
 
 
 def _angle_deg(a, b):
-    r = quat_mul(quat_conj(np.asarray(a, float)), np.asarray(b, float))
-    return float(np.degrees(2 * np.arccos(min(1.0, abs(r[0])))))
+    return float(np.degrees(quat_angle(np.asarray(a, float), np.asarray(b, float))))
 
 
 def _settled(obj, seconds=1.5):

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stages.common.geometry import mat_to_quat, quat_mul, quat_rotate, quat_to_mat, resting_frames
+from stages.common.geometry import mat_to_quat, quat_angle, quat_mul, quat_rotate, quat_to_mat, resting_frames
 from stages.common.models.rest_pose import lowest_point, resting_pose
 
 # a first pose further than this from the rest it tips into is not the object lying on the table
@@ -55,4 +55,4 @@ def apply_offset(pos: np.ndarray, quat: np.ndarray, d_pos: np.ndarray, d_quat: n
 
 
 def offset_angle_deg(d_quat: np.ndarray) -> float:
-    return float(np.degrees(2.0 * np.arccos(np.clip(abs(float(d_quat[0])), 0.0, 1.0))))
+    return float(np.degrees(quat_angle(np.array([1.0, 0.0, 0.0, 0.0]), np.asarray(d_quat, float))))
