@@ -50,6 +50,11 @@ def _center_of_mass(obj) -> np.ndarray:
     return (m[:, None] * c).sum(0) / m.sum()
 
 
+def _lowest(pts: np.ndarray, rad: np.ndarray, R: np.ndarray) -> float:
+    """Height [m] of the capsules' lowest point above their root origin, rotated by R."""
+    return float(((pts @ R.T)[:, 2] - rad).min())
+
+
 # a tilt is taken only where it lowers the centre of mass by at least this much per radian: tipping
 # lowers it by centimetres per radian (the lever of the centre of mass over the support), while a
 # nearly neutral direction (a round handle's roll, a few micrometres over degrees) is left alone
@@ -60,7 +65,7 @@ def lowest_point(obj, pos, quat) -> float:
     """Height [m] of the lowest point of ``obj``'s capsules at the root pose (pos, quat wxyz), hinge closed."""
     pts, rad = _capsule_points(obj)
     R = quat_to_mat(np.asarray(quat, float))
-    return float(np.asarray(pos, float)[2] + ((pts @ R.T)[:, 2] - rad).min())
+    return float(np.asarray(pos, float)[2]) + _lowest(pts, rad, R)
 
 
 def resting_pose(obj, quat0=(1.0, 0.0, 0.0, 0.0), x: float = 0.0, y: float = 0.0,
@@ -77,7 +82,7 @@ def resting_pose(obj, quat0=(1.0, 0.0, 0.0, 0.0), x: float = 0.0, y: float = 0.0
 
     def height(a, b):  # the centre of mass above the lowest point of the capsules
         R = tilt(a, b)
-        return float((R @ com)[2] - ((pts @ R.T)[:, 2] - rad).min())
+        return float((R @ com)[2]) - _lowest(pts, rad, R)
 
     a = b = 0.0
     h = height(a, b)
@@ -94,5 +99,4 @@ def resting_pose(obj, quat0=(1.0, 0.0, 0.0, 0.0), x: float = 0.0, y: float = 0.0
         else:
             step *= 0.5
     R = tilt(a, b)
-    z = -((pts @ R.T)[:, 2] - rad).min()
-    return np.array([x, y, z]), mat_to_quat(R)
+    return np.array([x, y, -_lowest(pts, rad, R)]), mat_to_quat(R)
