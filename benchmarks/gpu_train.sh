@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # Links of training chains on a bare GPU machine (JAX, no MuJoCo/MJX/Brax; the wheel kit in .whl/,
 # see gpu_wheels.sh), one process per pair, all pairs at once on the one GPU:
-#   bash benchmarks/gpu_train.sh SECONDS PAIR[:RESUME.npz] ...
+#   bash benchmarks/gpu_train.sh SECONDS PAIR[:RESUME.npz|:new] ...
 # Each pair runs one chain link (regrind-train --continue) with its recipe
 # (stages/{env,train}/configs/<pair>.yaml) from runs/<pair>/{reference.npz,scene.xml}: it continues
 # ${OUT:-runs/train}/<pair>/policy.npz where a previous link left it (a second call on a machine
 # that kept that folder; a lent machine re-sent the tree for each call may not), else resumes
 # RESUME.npz, else checkpoints/<pair>/policy.npz (committed; ../checkpoints from .clean/), else
-# starts from scratch, and stops at the first evaluation
+# starts from scratch (PAIR:new starts a new chain from scratch whatever is committed), and stops at the first evaluation
 # after SECONDS of training. The run lands in ${OUT:-runs/train}/<pair>/ (policy.npz,
 # train_state.npz, metrics.jsonl, training.png, train.log) with record.json (card, wall time,
 # command; train.log keeps every link's output, record.json is the last link's). With PACK=DIR,
@@ -25,10 +25,12 @@ for spec in "$@"; do
   pair=${spec%%:*}
   resume=""
   [[ $spec == *:* ]] && resume=${spec#*:}
+  fresh=""
+  [[ $resume == new ]] && { fresh=1; resume=""; }
   # without RESUME, a chain continues from its committed checkpoint (checkpoints/<pair>/, beside
   # .clean/ or in this checkout) where there is one: a lent machine starts bare
   for ckpt in ../checkpoints/$pair/policy.npz checkpoints/$pair/policy.npz; do
-    [[ -z $resume && -f $ckpt ]] && resume=$ckpt
+    [[ -z $resume && -z $fresh && -f $ckpt ]] && resume=$ckpt
   done
   out="$out_root/$pair"
   mkdir -p "$out"
