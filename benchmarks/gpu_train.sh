@@ -10,7 +10,8 @@
 # starts from scratch (PAIR:new starts a new chain from scratch whatever is committed), and stops at the first evaluation
 # after SECONDS of training. The run lands in ${OUT:-runs/train}/<pair>/ (policy.npz,
 # train_state.npz, metrics.jsonl, training.png, train.log) with record.json (card, wall time,
-# command; train.log keeps every link's output, record.json is the last link's). With PACK=DIR,
+# command, the compilation cache's entries before and after the link; train.log keeps every link's
+# output, record.json is the last link's). With PACK=DIR,
 # each pair's folder is also written to DIR as <pair>.tar.aa, .ab, ... (15 MB pieces: what a remote GPU
 # machine can hand back is limited in size; `cat <pair>.tar.* | tar x`), and the compilation cache
 # (JAX_COMPILATION_CACHE_DIR) as jax_cache.tar.aa, ... where it is at most 30 MB.
@@ -50,14 +51,18 @@ for spec in "$@"; do
        --max-walltime "$secs" --continue ${resume:+--resume "$resume"})
   (
     t0=$(date +%s)
+    # the compilation cache's entries before and after: none new means every program was a hit
+    cache_before=$( (find "$JAX_COMPILATION_CACHE_DIR" -maxdepth 1 -name '*-cache' 2>/dev/null || true) | wc -l)
     rc=0
     "${cmd[@]}" >>"$out/train.log" 2>&1 || rc=$?  # (set -e would end the subshell before the record)
-    python3 - "$out/record.json" "$rc" "$t0" "${cmd[*]}" <<'PY'
+    cache_after=$( (find "$JAX_COMPILATION_CACHE_DIR" -maxdepth 1 -name '*-cache' 2>/dev/null || true) | wc -l)
+    python3 - "$out/record.json" "$rc" "$t0" "${cmd[*]}" "$cache_before" "$cache_after" <<'PY'
 import json, sys, time
 import jax
 path, rc, t0, cmd = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 json.dump({"device": jax.devices()[0].device_kind, "exit_code": rc, "wall_s": round(time.time() - t0, 1),
-           "command": cmd}, open(path, "w"), indent=1)
+           "command": cmd, "compilation_cache_entries": [int(sys.argv[5]), int(sys.argv[6])]},
+          open(path, "w"), indent=1)
 PY
   ) &
   pids+=($!)

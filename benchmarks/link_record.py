@@ -63,6 +63,8 @@ def main(argv=None) -> int:
     result = {"benchmark": f"the training links of {args.pair} (benchmarks/gpu_train.sh), its recipe as committed",
               "device": record["device"], "commit": args.commit, "last_command": record["command"],
               "last_wall_s": record["wall_s"], "last_exit_code": record["exit_code"],
+              # (entries before, after) the last link: equal where every program was a cache hit
+              "last_compilation_cache_entries": record.get("compilation_cache_entries"),
               "env_steps": links[-1]["env_steps"] if links else 0, "links": links, "curve": curve}
     print(f"{args.pair} on {record['device']} ({args.commit[:8]}): {result['env_steps']:,d} env steps, "
           f"{len(links)} link(s), the last {record['wall_s']:.0f} s")

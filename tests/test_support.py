@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from stages.env import support
-from stages.env.config import default_config
+from stages.env.config import default_config, load_config
 
 XML = """
 <mujoco>
@@ -111,3 +111,25 @@ def test_scale_free_up_step_settles_at_the_same_success_at_every_level():
         assert grow == pytest.approx(fall, rel=1e-5)
         p_fixed = 0.02 / (c.down * level + 0.02)  # the same balance with a fixed +0.02
         assert 0.5 < p < 0.63 and p <= p_fixed  # p_fixed: 0.62 at 0.08, 0.87 at 0.02
+
+
+def test_a_good_episode_below_zero_below_ends_the_support_and_failures_bring_it_back():
+    c = load_config("screwdriver", "leap").support  # the recipe: zero_below 0.05, up 0.002, up_scale 0.15
+    assert c.zero_below == 0.05 and (c.up, c.up_scale) == (0.002, 0.15)
+    lv = np.array([0.049, 0.051, 0.0, 0.03, 0.03])
+    done = np.ones(5, bool)
+    early = np.array([False, False, False, False, True])
+    err = np.array([0.005, 0.005, 0.005, 0.05, 0.005])  # the fourth tracked too badly to count
+    new = np.asarray(support.update_level(lv, done, early, np.ones(5), err, c))
+    np.testing.assert_allclose(new, [0.0, 0.051 * 0.85, 0.0, 0.03, 0.03 * 1.15 + 0.002], rtol=1e-6)
+    # from 0, n failures reach up ((1 + s) ** n - 1) / s, the geometric series of the up-step
+    level, n = np.zeros(1), 0
+    while level[0] < 0.04:
+        level = np.asarray(support.update_level(level, done[:1], early[4:], np.ones(1), np.zeros(1), c))
+        n += 1
+        assert level[0] == pytest.approx(c.up * ((1 + c.up_scale) ** n - 1) / c.up_scale, rel=1e-5)
+    assert n == 10
+    # off by default: the multiplicative fade alone never reaches 0
+    c.zero_below = 0.0
+    assert np.asarray(support.update_level(np.array([0.01]), done[:1], ~done[:1], np.ones(1), np.zeros(1), c))[0] \
+        == pytest.approx(0.0085)

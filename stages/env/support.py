@@ -34,6 +34,19 @@ it holds at p ~ 0.62 (down 0.15, up 0.02: what the screwdriver-leap link plateau
 reach p ~ 0.87 to pass 0.02, where a policy trained for full gravity without support needs
 practice most. A scale-free up-step (up small, up_scale ~ down) settles at about the same p at
 every level, so the level keeps falling wherever half the episodes succeed.
+
+Why the last step is to zero (``zero_below``): a small level is not a small help. The blend takes
+``level`` of the velocity error out at every substep, a damping with a time constant of
+dt / level (0.2 s at 0.04 and 120 Hz) that stops a tool tipping in a two-finger pinch long after
+its weight is no longer carried (the sag formula above: 0.4 m at 0.04). The screwdriver-leap
+chain's policy at 61 M env steps, its envs settled at a mean level of 0.038, evaluated with the
+support held fixed (``benchmarks/policy_support_levels.py``, 8 demo-start episodes per level):
+8 of 8 ran to the demo's end at 0.04 and 0.08, 1 of 8 at 0.02, none at 0.01, 0.005 or 0,
+where every episode ended at steps 74-104, 6-36 policy steps after the pickup (step 68). The multiplicative fade only nears 0,
+so the policy learns at levels where its grip is the support's. Below ``zero_below`` a good
+episode sets the level to 0: that env then practises the evaluation's condition, and its failures
+bring the support back up through the small levels (from 0, ``n`` failures reach
+up ((1 + up_scale) ** n - 1) / up_scale: 10 to pass 0.04 at up 0.002, up_scale 0.15).
 """
 
 from __future__ import annotations
@@ -78,6 +91,7 @@ def update_level(level, done, early, covered, mean_error, cfg):
     early: ended by a termination before the demo's end; covered: fraction of the demo the
     episode ran through (0..1); mean_error: its mean object keypoint error [m]."""
     good = done & ~early & (mean_error < cfg.success_error)
-    new = jnp.where(good, level * (1.0 - cfg.down) ** covered, level)
+    down = level * (1.0 - cfg.down) ** covered
+    new = jnp.where(good, jnp.where(level < cfg.get("zero_below", 0.0), 0.0, down), level)
     new = jnp.where(done & early, level * (1.0 + cfg.up_scale) + cfg.up, new)
     return jnp.clip(new, 0.0, 1.0)

@@ -11,6 +11,9 @@ support:
   # step held the screwdriver-leap link at 0.08 with 62 % of its episodes succeeding (support.py)
   up: 0.002
   up_scale: 0.15
+  # a good episode below 0.05 ends the support (level 0): the screwdriver-leap policy that ran 8 of
+  # 8 episodes to the demo's end at its envs' level 0.04 ran none at 0.01 or 0 (support.py)
+  zero_below: 0.05
 # The support's gravity compensation fades with it, so gravity is full from the first step instead
 # of the fixed 130k-step ramp (which a 30-GPU-minute budget, ~36k steps per env, never finishes).
 curriculum:

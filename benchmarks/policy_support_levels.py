@@ -1,0 +1,146 @@
+"""How much of a policy's success is the object support's? The policy evaluated from the demo's
+start (evaluation settings: full gravity, randomisation on, no augmentation) with the support held
+at fixed levels (no fade), in the MJX env on the CPU.
+
+    python benchmarks/policy_support_levels.py runs/screwdriver-leap checkpoints/screwdriver-leap/policy.npz \
+        [--levels 0 0.01 0.02 0.04] [--episodes 8] [--out FILE]
+
+Training evaluates without support, but trains where each env's level has settled; a policy that
+runs every episode to the demo's end at its envs' level and none at 0 has learned a grip that is
+the support's. Per level: success, episode lengths and mean keypoint error; and, from the
+reference's first expected fingertip contact to the pickup, the mean distance of each fingertip to
+the object, the policy's and the reference's (a policy that keeps its fingers off the lying tool
+and snatches it at the pickup shows there). Writes
+``benchmarks/results/policy_support_levels_<pair>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from results_files import write_json
+
+from stages.common.jax_compat import prepare_jax
+
+RESULTS = Path(__file__).resolve().parent / "results"
+LEVELS = (0.0, 0.005, 0.01, 0.02, 0.04, 0.08)
+
+
+def rollouts_at_levels(env, policy, levels, episodes: int, seed: int = 0):
+    """(success (N,), length (N,), keypoint error (S, N), qpos (S, N, nq), ref index (S, N)) of
+    ``episodes`` episodes per level, levels in blocks, the support fixed at each episode's level."""
+    import jax
+    import jax.numpy as jnp
+
+    lv = jnp.repeat(jnp.asarray(levels, jnp.float32), episodes)
+    n = int(lv.shape[0])
+
+    def run(key):
+        k_reset, k_act = jax.random.split(key)
+        state = jax.vmap(env.reset)(jax.random.split(k_reset, n))
+        state = state.replace(info={**state.info, "support": lv})
+
+        def body(carry, k):
+            s, alive = carry
+            s = jax.vmap(env.step)(s, policy(s.obs, k)[0])
+            return (s, alive * (1.0 - s.done)), {"alive": alive, "success": s.metrics["success"],
+                                                  "kp": s.metrics["keypoint_error"], "qpos": s.info["step_qpos"],
+                                                  "ref": s.info["step_ref_index"]}
+
+        _, rec = jax.lax.scan(body, (state, jnp.ones(n)), jax.random.split(k_act, env.episode_steps))
+        return rec
+
+    rec = {k: np.asarray(v) for k, v in jax.jit(run)(jax.random.PRNGKey(seed)).items()}
+    alive = rec["alive"] > 0.5
+    length = alive.sum(axis=0)
+    success = rec["success"][np.clip(length - 1, 0, None), np.arange(n)] > 0.5
+    return success, length, np.where(alive, rec["kp"], np.nan), rec["qpos"], rec["ref"], alive
+
+
+def tip_distances(m, qpos, tips, object_geoms):
+    """(len(qpos), len(tips)) distance [m] of each fingertip geom to the nearest object geom."""
+    d = mujoco.MjData(m)
+    fromto = np.zeros(6)
+    out = np.zeros((len(qpos), len(tips)))
+    for i, q in enumerate(qpos):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)  # the geoms' poses, which mj_geomDistance reads
+        out[i] = [min(mujoco.mj_geomDistance(m, d, t, g, 0.2, fromto) for g in object_geoms) for t in tips]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", type=Path, help="runs/<pair> (reference.npz, scene.xml)")
+    ap.add_argument("policy", type=Path)
+    ap.add_argument("--levels", nargs="+", type=float, default=list(LEVELS))
+    ap.add_argument("--episodes", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    prepare_jax()
+    from stages.common.policy import make_brax_policy, read_policy
+    from stages.common.ppo_config import default_ppo_config, eval_env_config
+    from stages.env.config import ConfigDict, apply_overrides
+    from stages.env.factory import make_env
+
+    bundle = read_policy(args.policy)
+    task, hand = bundle.meta["task"], bundle.meta["hand"]
+    env_cfg = ConfigDict(bundle.meta["env_config"], type_safe=False)
+    ppo_cfg = ConfigDict({**default_ppo_config(task, hand).to_dict(), **bundle.meta["ppo_config"]}, type_safe=False)
+    cfg = apply_overrides(eval_env_config(env_cfg, ppo_cfg), {"augment": {"enabled": False},
+                                                             "support": {"enabled": True, "adaptive": False}})
+    env = make_env(task, hand, scene_xml=args.run / "scene.xml", reference=args.run / "reference.npz", cfg=cfg)
+    policy = make_brax_policy(bundle.network, bundle.brax_params(), deterministic=True)
+    t0 = time.time()
+    success, length, kp, qpos, ref_index, alive = rollouts_at_levels(env, policy, args.levels, args.episodes,
+                                                                      args.seed)
+    wall = time.time() - t0
+
+    m = env.mj_model
+    obj = np.asarray(env.layout.object_geoms)
+    tips = [i for i in range(m.ngeom) if m.geom(i).name.endswith("_tip") and i not in set(obj.tolist())]
+    ref = np.load(args.run / "reference.npz", allow_pickle=True)
+    mask = np.asarray(ref["contact_mask"]).any(axis=1)
+    dec = int(cfg.sim.decimation)
+    pickup = int(round(float(env.ref.t_pickup) / float(env.dt)))
+    first = int(np.ceil(np.argmax(mask) / dec))  # the first policy step whose frame expects a contact
+    steps = np.arange(first, pickup)
+    ref_tips = tip_distances(m, np.asarray(ref["qpos"])[np.clip(steps * dec, 0, len(mask) - 1)], tips, obj)
+
+    doc = {"benchmark": "a policy at fixed object-support levels (MJX on the CPU, the demo's start, evaluation "
+                        "settings, no augmentation)",
+           "pair": f"{task}-{hand}", "policy": str(args.policy), "policy_env_steps": bundle.meta.get("env_steps"),
+           "episodes_per_level": args.episodes, "seed": args.seed, "machine": platform.machine(),
+           "pickup_step": pickup, "approach_steps": [first, pickup], "tips": [m.geom(t).name for t in tips],
+           "reference_tip_distance_mm": np.round(1000 * ref_tips.mean(axis=0), 1).tolist(),
+           "wall_s": round(wall, 1), "levels": []}
+    print(f"{task}-{hand}: {args.policy} ({bundle.meta.get('env_steps')} env steps), pickup at step {pickup}; "
+          f"fingertip distance over steps {first}-{pickup}: reference {doc['reference_tip_distance_mm']} mm")
+    print(f"{'level':>6s} {'success':>8s} {'length':>7s} {'kp mm':>6s}  tips mm (policy)")
+    n = args.episodes
+    for j, level in enumerate(args.levels):
+        cols = slice(j * n, (j + 1) * n)
+        approach = [tip_distances(m, qpos[steps, e], tips, obj) for e in range(j * n, (j + 1) * n)
+                    if alive[steps[-1], e]]
+        tips_mm = (np.round(1000 * np.mean([a.mean(axis=0) for a in approach], axis=0), 1).tolist()
+                   if approach else None)
+        row = {"level": level, "success_rate": float(success[cols].mean()), "lengths": length[cols].tolist(),
+               "length_mean": float(length[cols].mean()),
+               "keypoint_error_mean_mm": round(float(np.nanmean(kp[:, cols])) * 1000, 2),
+               "policy_tip_distance_mm": tips_mm}
+        doc["levels"].append(row)
+        print(f"{level:6.3f} {row['success_rate']:8.2f} {row['length_mean']:7.1f} {row['keypoint_error_mean_mm']:6.1f}"
+              f"  {tips_mm}")
+    out = args.out or RESULTS / f"policy_support_levels_{task}_{hand}.json"
+    write_json(out, doc)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
