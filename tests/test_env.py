@@ -8,9 +8,11 @@ WUJI-only fingertip-table force term is switched on for it so every termination 
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
+from stages.common import jmath
 from stages.common.errors import InputError
 from stages.env import curriculum, observation, randomize, reward
 from stages.env.config import default_config, load_config
@@ -21,6 +23,7 @@ BATCH = 2
 def _cfg():
     cfg = default_config("scissors", "leap")
     cfg.termination.fingertip_table_force = 10.0  # WUJI's term, exercised on the one compiled env
+    cfg.reward.terms["fingertips"]["weight"] = 1.0  # the recipes' term, exercised here too
     # no CoM offsets: a shifted CoM changes which capsules the lying scissors rest on (a tilt of
     # about a centimetre at the tips) and the still reference was settled with the nominal CoM
     cfg.randomize.object_com = [0.0, 0.0, 0.0]
@@ -108,6 +111,29 @@ def test_zero_residual_replay_tracks_reference(env, wrapped, state0):
     assert wrist_err.max() < 1e-2, wrist_err.max(0)
     # the replay really used different augmentations / phases per env
     assert not np.allclose(np.asarray(state0.info["dp"])[0], np.asarray(state0.info["dp"])[1])
+
+
+@pytest.mark.mjx
+@pytest.mark.slow
+def test_fingertip_term_follows_the_object(env, wrapped, state0):
+    """The fingertip term on the compiled env: near zero in the replay (the servos' tracking
+    error), and 3 cm when the object is moved 3 cm from under the hand."""
+    _, _, step = wrapped
+    zero = jnp.zeros((BATCH, env.action_size))
+    w = env.cfg.reward.terms["fingertips"]["weight"]
+    s = step(state0, zero)
+    e0 = -0.02 * np.log(np.asarray(s.metrics["reward/fingertips"]) / w)  # 1.0 exp(-e / 0.02) -> e
+    assert e0.max() < 1e-2, e0  # the wrist sags ~4 mm under its weight (above)
+    oa = env.layout.object_qadr
+
+    def slide(q, v):
+        q[:, oa] += 0.03
+        return q, v
+
+    s2 = step(_edit(s, env, slide), zero)
+    assert not np.any(np.asarray(s2.done))
+    e1 = -0.02 * np.log(np.asarray(s2.metrics["reward/fingertips"]) / w)
+    np.testing.assert_allclose(e1, 0.03, atol=e0.max() + 2e-3)
 
 
 # --------------------------------------------------------------------------------------------
@@ -338,9 +364,10 @@ def test_reward_shaping_and_table():
     assert t["object_keypoints"]["scale"] == 0.02 and t["object_keypoints"]["weight"] == 1.5
     assert t["action_l2"]["weight"] == 0.5 and default_config("scissors", "leap").reward.terms["action_l2"]["weight"] == 0.0
     errs = {"object_keypoints": 0.02, "object_lin_vel": 1.0, "object_ang_vel": 3.14 ** 2, "wrist_pos": 0.0,
-            "wrist_rot": 0.2, "action_l2": 0.0, "action_rate": 0.25, "action_oob": 0.0, "contacts": 0.5}
+            "wrist_rot": 0.2, "action_l2": 0.0, "action_rate": 0.25, "action_oob": 0.0, "contacts": 0.5,
+            "fingertips": 0.02}
     terms = reward.terms(errs, t)
-    assert float(terms["contacts"]) == 0.0  # weighed by the recipes only
+    assert float(terms["contacts"]) == 0.0 == float(terms["fingertips"])  # weighed by the recipes only
     t["contacts"]["weight"] = 2.0
     assert float(reward.terms(errs, t)["contacts"]) == pytest.approx(2.0 * np.exp(-1))
     t["contacts"]["weight"] = 0.0
@@ -354,6 +381,47 @@ def test_reward_shaping_and_table():
     e = reward.errors(jnp.zeros((50, 3)), jnp.zeros((50, 3)), jnp.zeros(3), jnp.zeros(3), jnp.zeros(3), jnp.zeros(3),
                       jnp.zeros(3), jnp.zeros(3), 0.0, jnp.array([1.5, -2.0, 0.5]), jnp.zeros(3))
     assert float(e["action_oob"]) == pytest.approx(0.5 + 1.0)
+
+
+def test_fingertip_error_is_the_tips_offset_in_the_objects_frame():
+    rng = np.random.default_rng(0)
+    tips_ref, p_ref = rng.normal(size=(4, 3)) * 0.05, np.array([0.1, -0.2, 0.03])
+    R_ref = np.asarray(jmath.quat_to_mat(jnp.asarray([np.cos(0.3), 0.0, np.sin(0.3), 0.0])))
+    # the object and the hand moved together (any rigid motion): nothing is off
+    R = np.asarray(jmath.quat_to_mat(jnp.asarray([np.cos(1.1), np.sin(1.1) * 0.6, 0.0, np.sin(1.1) * 0.8])))
+    p = np.array([-0.3, 0.4, 0.2])
+    moved = (tips_ref - p_ref) @ R_ref @ R.T + p  # the same object-frame points, placed with (p, R)
+    assert float(reward.fingertip_error(moved, p, R, tips_ref, p_ref, R_ref)) == pytest.approx(0.0, abs=1e-6)
+    # one tip 5 mm off along the object's own z, another 3 mm along its x: the mean of the offsets
+    off = moved.copy()
+    off[1] += 0.005 * R[:, 2]
+    off[3] += 0.003 * R[:, 0]
+    assert float(reward.fingertip_error(off, p, R, tips_ref, p_ref, R_ref)) == pytest.approx(0.008 / 4, rel=1e-5)
+    # the object slid 2 cm from under a still hand: every tip is 2 cm off in its frame
+    assert float(reward.fingertip_error(tips_ref, p_ref + [0.02, 0, 0], R_ref, tips_ref, p_ref, R_ref)) \
+        == pytest.approx(0.02, rel=1e-5)
+
+
+def test_reference_fingertips_match_pinocchio():
+    """The term's reference tips (MuJoCo forward kinematics of the scene) against Pinocchio's of
+    the same scene file, at random joint values."""
+    from stages.common.models.kinematics import PinScene
+    from stages.common.models.scene import build_scene
+    from stages.env.reference import reference_fingertips, scene_layout
+
+    scene = build_scene("screwdriver", "leap")
+    m = scene.mj_model()
+    L = scene_layout(m, scene.cfg.palm_body)
+    rng = np.random.default_rng(1)
+    qpos = np.tile(scene.default_qpos(), (3, 1))
+    for j in range(m.njnt):
+        if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and m.jnt_limited[j]:
+            qpos[:, m.jnt_qposadr[j]] = rng.uniform(*m.jnt_range[j], size=3)
+    got = reference_fingertips(m, qpos, L.fingertip_sites)
+    pin_scene = PinScene.from_scene(scene)
+    names = [m.site(i).name for i in L.fingertip_sites]
+    want = np.stack([pin_scene.site_positions(q, names) for q in qpos])
+    np.testing.assert_allclose(got, want, atol=1e-9)
 
 
 def test_observation_lag_and_noise():

@@ -70,7 +70,7 @@ def test_a_hand_by_path_gets_its_yaml_values_and_the_task_ranges_at_its_scale(tm
     b["support"]["enabled"], b["termination"]["keypoint_error"], b["curriculum"] = False, 0.15, a["curriculum"]
     b["support"]["start"], b["support"]["up"], b["support"]["up_scale"] = 1.0, 0.02, 0.0
     b["support"]["zero_below"] = 0.0
-    b["reward"]["terms"]["contacts"]["weight"] = 0.0
+    b["reward"]["terms"]["contacts"]["weight"] = b["reward"]["terms"]["fingertips"]["weight"] = 0.0
     b["rsi"]["failure_weight"] = 0.0
     assert a == b
 

@@ -367,3 +367,23 @@ def test_episode_logger_continues_from_its_state():
     state[-1].hyperparams["learning_rate"] = jax.numpy.asarray(3e-4)
     back = unflatten_tree(flatten_tree("o", state), "o", opt.init({"w": jax.numpy.ones(3)}), "train_state.npz")
     assert float(back[-1].hyperparams["learning_rate"]) == pytest.approx(3e-4)
+
+
+def test_a_resumed_state_gives_a_new_metric_zeros_and_refuses_anything_else_missing():
+    """A reward term added between links adds a metric the stored envs lack: it starts at 0 (each
+    step's output and its episode sum); any other missing leaf is still refused by name."""
+    from stages.common.errors import SchemaError
+    from stages.common.policy import flatten_tree, unflatten_tree
+    from stages.train.resume import NEW_METRICS
+
+    old = {"metrics": {"reward/contacts": np.full(4, 0.5, np.float32)}, "info": {"support": np.full(4, 0.04, np.float32)},
+           "obs": np.ones((4, 2), np.float32)}
+    arrays = flatten_tree("env", old)
+    new = {**old, "metrics": {**old["metrics"], "reward/fingertips": np.ones(4, np.float32)}}
+    back = unflatten_tree(arrays, "env", new, "train_state.npz", zeros_where=lambda n: n.startswith(NEW_METRICS))
+    np.testing.assert_array_equal(np.asarray(back["metrics"]["reward/fingertips"]), np.zeros(4))
+    np.testing.assert_array_equal(np.asarray(back["metrics"]["reward/contacts"]), np.full(4, 0.5))
+    np.testing.assert_array_equal(np.asarray(back["info"]["support"]), np.full(4, 0.04, np.float32))
+    other = {**old, "info": {**old["info"], "lag": np.zeros(4)}}
+    with pytest.raises(SchemaError, match="env/info/lag"):
+        unflatten_tree(arrays, "env", other, "train_state.npz", zeros_where=lambda n: n.startswith(NEW_METRICS))

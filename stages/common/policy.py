@@ -20,7 +20,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -51,10 +51,11 @@ def flatten_tree(prefix: str, tree) -> dict[str, np.ndarray]:
 
 def unflatten_tree(arrays: Mapping[str, np.ndarray], prefix: str, template, source: str | Path,
                    missing: str = "is missing: the bundle was written for another network",
-                   expects: str = "the network expects"):
+                   expects: str = "the network expects", zeros_where: Callable[[str], bool] | None = None):
     """Fill a ``template`` pytree (arrays or ``jax.ShapeDtypeStruct`` leaves) with the arrays
     `flatten_tree` named, each cast to its leaf's dtype; a missing name or another shape is a
-    `SchemaError` naming ``source`` and the array."""
+    `SchemaError` naming ``source`` and the array, except that a missing name for which
+    ``zeros_where(name)`` holds is filled with zeros."""
     import jax
     import jax.numpy as jnp
 
@@ -62,6 +63,9 @@ def unflatten_tree(arrays: Mapping[str, np.ndarray], prefix: str, template, sour
     filled = []
     for path, leaf in leaves:
         name = f"{prefix}/" + "/".join(_key_name(p) for p in path)
+        if name not in arrays and zeros_where is not None and zeros_where(name):
+            filled.append(jnp.zeros(np.shape(leaf), leaf.dtype))
+            continue
         if name not in arrays:
             raise SchemaError(source, name, missing)
         arr = np.asarray(arrays[name])

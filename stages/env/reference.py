@@ -149,6 +149,18 @@ def keypoints_from_sites(m: mujoco.MjModel, layout: SceneLayout, n: int = 50):
     return m.site_pos[ids].copy(), part
 
 
+def reference_fingertips(m: mujoco.MjModel, qpos: np.ndarray, sites) -> np.ndarray:
+    """(T, F, 3) world positions [m] of the fingertip ``sites`` at each reference ``qpos`` (T, nq),
+    by MuJoCo's forward kinematics of the env's own model."""
+    d = mujoco.MjData(m)
+    out = np.zeros((len(qpos), len(sites), 3))
+    for t, q in enumerate(np.asarray(qpos, np.float64)):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        out[t] = d.site_xpos[list(sites)]
+    return out
+
+
 def object_keypoints_local(m: mujoco.MjModel, layout: SceneLayout, n: int = 50):
     """The scene's keypoint sites, else stand-ins from the collision geoms."""
     kp = keypoints_from_sites(m, layout, n)

@@ -17,6 +17,9 @@ REWARD_TABLE = {
     "action_oob": ("lin", 1.0, 1.0),
     # normal force on the reference's contacting keypoints (stages/env/contacts.py); a recipe weighs it
     "contacts": ("lin", 0.5, 0.0),
+    # the fingertips where the reference has them relative to the object (object frame); a recipe
+    # weighs it (fingertip_error)
+    "fingertips": ("lin", 0.02, 0.0),
 }
 CONTACT_FORCE = 0.5  # N: F0 of a keypoint's 1 - exp(-F / F0) (~1/3 of the 0.127 kg scissors print's weight)
 EARLY_TERMINATION = -10.0
@@ -30,9 +33,21 @@ def phi_sq(c, s):
     return jnp.exp(-c / (s * s))
 
 
+def fingertip_error(tips, obj_pos, obj_rot, tips_ref, obj_pos_ref, obj_rot_ref):
+    """Mean distance [m] between the fingertips (F, 3) and the reference's, both expressed in their
+    own object's frame (rotation matrices ``obj_rot``, ``obj_rot_ref``): the hand-object
+    interaction the retargeting preserved, wherever the object has gone. Why: the object keypoint
+    reward is earned in full by a hand that keeps off a lying tool and snatches it at the pickup,
+    and fingertips 0.8 mm off the surface earn no contact reward either, so nothing else asks the
+    fingers to be where the grasp needs them before the lift."""
+    local = (tips - obj_pos) @ obj_rot
+    local_ref = (tips_ref - obj_pos_ref) @ obj_rot_ref
+    return jnp.mean(jnp.linalg.norm(local - local_ref, axis=-1), axis=-1)
+
+
 def errors(obj_kp, obj_kp_ref, v, v_ref, w, w_ref, wrist_pos, wrist_pos_ref, wrist_rot_err, action, last_action):
-    """The error / cost of each reward term (see REWARD_TABLE) but ``contacts``, which the env adds
-    (it needs the step's contact forces)."""
+    """The error / cost of each reward term (see REWARD_TABLE) but ``contacts`` and ``fingertips``,
+    which the env adds (they need the step's contact forces and fingertip sites)."""
     return {
         "object_keypoints": jnp.mean(jnp.linalg.norm(obj_kp - obj_kp_ref, axis=-1), axis=-1),
         "object_lin_vel": jnp.sum((v - v_ref) ** 2, axis=-1),

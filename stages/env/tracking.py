@@ -38,7 +38,14 @@ from stages.common import jmath, pairs
 from . import contacts, curriculum, observation, randomize, starts, support
 from . import reward as rew
 from . import success as suc
-from .reference import SceneLayout, check_reference_meta, from_arrays, object_keypoints_local, scene_layout
+from .reference import (
+    SceneLayout,
+    check_reference_meta,
+    from_arrays,
+    object_keypoints_local,
+    reference_fingertips,
+    scene_layout,
+)
 from .wrappers import SelfResetWrapper, wrap_for_training  # noqa: F401  (re-exported)
 
 TERMINATIONS = ("workspace", "hand_far", "keypoint_error", "fingertip_force", "nan")
@@ -119,6 +126,12 @@ class TrackingEnv(Env):
         w_contact = float(dict(cfg.reward.terms).get("contacts", {}).get("weight", 0.0))
         self._contacts = (contacts.keypoint_contacts(m, ref_arrays, ref_meta, L.object_geoms, L.palm_body, source)
                           if w_contact > 0 else None)
+        # the fingertip term's reference: the env's own fingertip sites at the reference's qpos
+        # (world; augmentation moves them with the object), built only where the term is weighed
+        w_tips = float(dict(cfg.reward.terms).get("fingertips", {}).get("weight", 0.0))
+        self._tips_term = w_tips > 0
+        if self._tips_term:
+            self.ref.frames["fingertip_pos"] = jnp.asarray(reference_fingertips(m, qpos, L.fingertip_sites), jnp.float32)
 
     # ------------------------------------------------------------------ brax contract
     @property
@@ -376,6 +389,10 @@ class TrackingEnv(Env):
         errs = rew.errors(kp, f["object_keypoints"], lin, f["object_lin_vel"], ang, f["object_ang_vel"], wpos,
                           f["wrist_pos"], jmath.quat_angle(wquat, f["wrist_quat"]), action, info["last_action"])
         errs["contacts"] = self.contact_miss(data, i_next)
+        errs["fingertips"] = (rew.fingertip_error(data.site_xpos[self._fingertips], pos, jmath.quat_to_mat(quat),
+                                                  f["fingertip_pos"], f["object_pos"],
+                                                  jmath.quat_to_mat(f["object_quat"]))
+                              if self._tips_term else jnp.zeros(()))
         term = {
             "workspace": jnp.any(pos < jnp.asarray(tc.workspace_min)) | jnp.any(pos > jnp.asarray(tc.workspace_max)),
             "hand_far": jnp.linalg.norm(wpos - pos) > tc.hand_object_distance,

@@ -30,6 +30,10 @@ DATA_FIELDS = ("time", "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "qfrc_ap
                "mocap_pos", "mocap_quat", "userdata", "plugin_state")
 
 
+# where a resumed run may meet metrics the stored envs lack (zeros; see read_state)
+NEW_METRICS = ("env/metrics/", "env/info/episode_metrics/")
+
+
 def state_path(bundle: str | Path) -> Path:
     """The state file of a bundle: ``train_state.npz`` beside ``policy.npz``, else
     ``<stem>.train_state.npz``."""
@@ -94,8 +98,12 @@ def read_state(bundle, network: dict, num_envs: int):
     def resume(training_state, env_template):
         ts = unflatten_tree(arrays, "training", training_state, path, missing="is missing (another PPO setup)",
                             expects="this run's training state has")
+        # a metric the stored envs did not have (a reward term added between links) starts at 0:
+        # metrics are each step's outputs and their episode sums, which nothing the envs or the
+        # policy compute reads
         stored = unflatten_tree(arrays, "env", _stored(env_template), path,
-                                missing="is missing (another env)", expects="this run's envs have")
+                                missing="is missing (another env)", expects="this run's envs have",
+                                zeros_where=lambda name: name.startswith(NEW_METRICS))
         import jax
 
         full = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), env_template.pipeline_state)

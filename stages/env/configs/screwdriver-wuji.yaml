@@ -36,6 +36,10 @@ termination:
 reward:
   terms:
     contacts: {weight: 1.0}
+    # the fingertips where the reference has them in the object's frame: the screwdriver-leap
+    # policy kept its tips 2-3 cm off the lying tool until the pickup (the reference: 1-12 mm),
+    # which neither the keypoint nor the contact reward had asked it not to (reward.fingertip_error)
+    fingertips: {weight: 1.0}
 # reference-state starts weighted towards where this env's episodes end early (stages/env/starts.py):
 # at this budget uniform starts spend most samples on stretches the policy already tracks
 rsi:
