@@ -37,5 +37,14 @@ done
 if compgen -G "$src/jax_cache.tar.*" >/dev/null; then
   mkdir -p .gpu
   cat "$src"/jax_cache.tar.* | tar x -C .gpu
-  echo "compilation cache: .gpu/jax_cache ($(du -sh .gpu/jax_cache | cut -f1))"
+  # keep the last link's entries only (written within 8 minutes of the newest: a link compiles in
+  # its first minutes, and links are 9-10 minutes apart), its programs and XLA's per-fusion
+  # autotuning results alike: the older ones are other cards', pairs' or recipes', and a call's
+  # 64 MiB holds the wheels, the checkout and one link's entries (14 MB for one LEAP pair on an
+  # H100), not every card's
+  newest=$(find .gpu/jax_cache -type f -printf '%T@\n' | sort -n | tail -1)
+  if [[ -n $newest ]]; then
+    find .gpu/jax_cache -type f -printf '%T@ %p\n' | awk -v n="$newest" '$1 < n - 480 {print $2}' | xargs -r rm -f
+  fi
+  echo "compilation cache: .gpu/jax_cache ($(du -sh .gpu/jax_cache | cut -f1), the last link's programs)"
 fi
