@@ -32,34 +32,15 @@ LEVELS = (0.0, 0.005, 0.01, 0.02, 0.04, 0.08)
 
 
 def rollouts_at_levels(env, policy, levels, episodes: int, seed: int = 0):
-    """(success (N,), length (N,), keypoint error (S, N), qpos (S, N, nq), ref index (S, N)) of
-    ``episodes`` episodes per level, levels in blocks, the support fixed at each episode's level."""
-    import jax
+    """`stages.evaluate.evaluate.rollout` of ``episodes`` episodes per level, levels in blocks,
+    each episode's support held at its level (the env's config: support on, not adaptive)."""
     import jax.numpy as jnp
 
+    from stages.evaluate.evaluate import rollout
+
     lv = jnp.repeat(jnp.asarray(levels, jnp.float32), episodes)
-    n = int(lv.shape[0])
-
-    def run(key):
-        k_reset, k_act = jax.random.split(key)
-        state = jax.vmap(env.reset)(jax.random.split(k_reset, n))
-        state = state.replace(info={**state.info, "support": lv})
-
-        def body(carry, k):
-            s, alive = carry
-            s = jax.vmap(env.step)(s, policy(s.obs, k)[0])
-            return (s, alive * (1.0 - s.done)), {"alive": alive, "success": s.metrics["success"],
-                                                  "kp": s.metrics["keypoint_error"], "qpos": s.info["step_qpos"],
-                                                  "ref": s.info["step_ref_index"]}
-
-        _, rec = jax.lax.scan(body, (state, jnp.ones(n)), jax.random.split(k_act, env.episode_steps))
-        return rec
-
-    rec = {k: np.asarray(v) for k, v in jax.jit(run)(jax.random.PRNGKey(seed)).items()}
-    alive = rec["alive"] > 0.5
-    length = alive.sum(axis=0)
-    success = rec["success"][np.clip(length - 1, 0, None), np.arange(n)] > 0.5
-    return success, length, np.where(alive, rec["kp"], np.nan), rec["qpos"], rec["ref"], alive
+    return rollout(env, len(levels) * episodes, seed=seed, policy=policy,
+                   prepare=lambda s: s.replace(info={**s.info, "support": lv}))
 
 
 def tip_distances(m, qpos, tips, object_geoms):
@@ -98,8 +79,7 @@ def main() -> None:
     env = make_env(task, hand, scene_xml=args.run / "scene.xml", reference=args.run / "reference.npz", cfg=cfg)
     policy = make_brax_policy(bundle.network, bundle.brax_params(), deterministic=True)
     t0 = time.time()
-    success, length, kp, qpos, ref_index, alive = rollouts_at_levels(env, policy, args.levels, args.episodes,
-                                                                      args.seed)
+    r = rollouts_at_levels(env, policy, args.levels, args.episodes, args.seed)
     wall = time.time() - t0
 
     m = env.mj_model
@@ -126,13 +106,13 @@ def main() -> None:
     n = args.episodes
     for j, level in enumerate(args.levels):
         cols = slice(j * n, (j + 1) * n)
-        approach = [tip_distances(m, qpos[steps, e], tips, obj) for e in range(j * n, (j + 1) * n)
-                    if alive[steps[-1], e]]
+        approach = [tip_distances(m, r.qpos[e, steps], tips, obj) for e in range(j * n, (j + 1) * n)
+                    if r.length[e] > steps[-1]]
         tips_mm = (np.round(1000 * np.mean([a.mean(axis=0) for a in approach], axis=0), 1).tolist()
                    if approach else None)
-        row = {"level": level, "success_rate": float(success[cols].mean()), "lengths": length[cols].tolist(),
-               "length_mean": float(length[cols].mean()),
-               "keypoint_error_mean_mm": round(float(np.nanmean(kp[:, cols])) * 1000, 2),
+        row = {"level": level, "success_rate": float(r.success[cols].mean()), "lengths": r.length[cols].tolist(),
+               "length_mean": float(r.length[cols].mean()),
+               "keypoint_error_mean_mm": round(float(np.nanmean(r.keypoint_error[cols])) * 1000, 2),
                "policy_tip_distance_mm": tips_mm}
         doc["levels"].append(row)
         print(f"{level:6.3f} {row['success_rate']:8.2f} {row['length_mean']:7.1f} {row['keypoint_error_mean_mm']:6.1f}"

@@ -42,9 +42,11 @@ class Rollouts:
                 "qpos": q, "ref_index": self.ref_index, "length": self.length}
 
 
-def rollout(env, num_episodes: int, seed: int = 0, policy=None) -> Rollouts:
+def rollout(env, num_episodes: int, seed: int = 0, policy=None, prepare=None) -> Rollouts:
     """``policy(obs, key) -> (action, extras)`` (brax's inference signature) or None for zero
-    residual. All episodes run in one vmapped, jitted scan of ``env.episode_steps`` steps."""
+    residual. All episodes run in one vmapped, jitted scan of ``env.episode_steps`` steps;
+    ``prepare(state) -> state`` (traced), where given, edits the episodes' reset state (e.g. each
+    env's support level, `benchmarks/policy_support_levels.py`)."""
     import jax
     import jax.numpy as jnp
 
@@ -59,6 +61,8 @@ def rollout(env, num_episodes: int, seed: int = 0, policy=None) -> Rollouts:
     def run(key):
         k_reset, k_act = jax.random.split(key)
         state = jax.vmap(env.reset)(jax.random.split(k_reset, num_episodes))
+        if prepare is not None:
+            state = prepare(state)
 
         def body(carry, k):
             s, alive = carry
