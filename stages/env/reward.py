@@ -75,6 +75,11 @@ def total(errs: dict, table: dict, early_terminated, early_termination=EARLY_TER
     return sum(t.values()) + early_termination * early_terminated.astype(jnp.float32), t
 
 
+def term_weight(table: dict, name: str) -> float:
+    """The weight of term ``name`` in a reward table (0 where the table lacks it: an older bundle's)."""
+    return float(_spec(table[name])[2]) if name in table else 0.0
+
+
 def _spec(spec):
     if isinstance(spec, (tuple, list)):
         return spec

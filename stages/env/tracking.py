@@ -123,13 +123,12 @@ class TrackingEnv(Env):
         self._table_geoms = np.asarray(L.table_geoms)
         # the contact reward's tables, built only where the term is weighed (it needs the
         # reference's contact_mask and meta.keypoint_sites)
-        w_contact = float(dict(cfg.reward.terms).get("contacts", {}).get("weight", 0.0))
+        terms = dict(cfg.reward.terms)
         self._contacts = (contacts.keypoint_contacts(m, ref_arrays, ref_meta, L.object_geoms, L.palm_body, source)
-                          if w_contact > 0 else None)
+                          if rew.term_weight(terms, "contacts") > 0 else None)
         # the fingertip term's reference: the env's own fingertip sites at the reference's qpos
         # (world; augmentation moves them with the object), built only where the term is weighed
-        w_tips = float(dict(cfg.reward.terms).get("fingertips", {}).get("weight", 0.0))
-        self._tips_term = w_tips > 0
+        self._tips_term = rew.term_weight(terms, "fingertips") > 0
         if self._tips_term:
             self.ref.frames["fingertip_pos"] = jnp.asarray(reference_fingertips(m, qpos, L.fingertip_sites), jnp.float32)
 
