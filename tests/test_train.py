@@ -245,6 +245,7 @@ def test_evaluate_policy_report(pair, trained, tmp_path):
     ceil(59 / 4) = 15 policy steps; the hand lifts nothing, so no scissors success. In a process
     of its own, as the trainings (tests/train_helpers.py)."""
     from stages.common.artifacts import read_json
+    from stages.common.policy import read_policy
 
     out = tmp_path / "evaluation.json"
     res = run_stage("stages.evaluate.cli", [pair / "reference.npz", "--policy", trained / "policy.npz",
@@ -265,6 +266,18 @@ def test_evaluate_policy_report(pair, trained, tmp_path):
     # reference's first height, where a lift would show as a gain of centimetres
     assert np.allclose(d["episode_object_lift_max_m"], 0.0, atol=0.002)
     assert d["object_lift_max_mean_m"] == pytest.approx(np.mean(d["episode_object_lift_max_m"]))
+    # the per-step reward terms add up to the episodes' summed reward (none ended early here), each
+    # within [0, its weight] (every shaped term is w exp(-e / s))
+    per_step = d["reward_terms_per_step"]
+    steps = sum(d["episode_length_steps"])
+    assert sum(v["all"] for v in per_step.values()) * steps == pytest.approx(sum(d["episode_reward"]), rel=1e-4)
+    weights = read_policy(trained / "policy.npz").meta["env_config"]["reward"]["terms"]
+    assert set(per_step) == set(weights)
+    for k, v in per_step.items():
+        assert 0.0 <= v["all"] <= weights[k]["weight"] + 1e-6
+        # before / after the pickup split the steps: "all" lies between them (or is the one present)
+        parts = [x for x in (v["before_pickup"], v["after_pickup"]) if x is not None]
+        assert min(parts) - 1e-6 <= v["all"] <= max(parts) + 1e-6
     assert rep.meta["policy"].endswith("policy.npz") and rep.meta["settings"] == "evaluation"
     assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
     # one of --policy / --zero-residual

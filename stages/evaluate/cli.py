@@ -110,6 +110,12 @@ def main(reference: Path, policy: Path | None, zero_residual: bool, out: Path, n
     click.echo(f"success {100 * summary['success_rate']:.0f} %, keypoint error mean "
                f"{1000 * summary['keypoint_error_mean_m']:.1f} mm (p95 {1000 * summary['keypoint_error_p95_m']:.1f}), "
                f"episodes {summary['episode_length_mean_s']:.2f} s on average{lifted}; ends: {ends}")
+    per_step = summary.get("reward_terms_per_step")
+    if per_step:
+        fmt = lambda x: "-" if x is None else f"{x:.2f}"  # noqa: E731
+        click.echo("reward per step, before / after the pickup: " + ", ".join(
+            f"{k} {fmt(v['before_pickup'])} / {fmt(v['after_pickup'])}" for k, v in per_step.items()
+            if v["all"] != 0.0))
     click.echo(f"wrote {out} and {png}")
 
 

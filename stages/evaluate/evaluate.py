@@ -31,6 +31,10 @@ class Rollouts:
     # (N,) [m] the object's highest point over the episode above the reference's first object height:
     # a policy that starts to grip lifts the tool before it tracks it, which success and length miss
     object_lift: np.ndarray | None = None
+    # term -> (N, S) the reward's weighted terms per step (0 after the episode ended): what the
+    # policy earns where, e.g. its fingertips' term before the pickup, which success and error miss
+    reward_terms: dict[str, np.ndarray] | None = None
+    pickup_index: int | None = None  # the reference frame of the pickup (ref_index >= it: after)
 
     def trajectories(self, layout) -> dict[str, np.ndarray]:
         """Per episode and policy step: object_pos (N, S, 3), object_quat (N, S, 4, wxyz),
@@ -70,7 +74,8 @@ def rollout(env, num_episodes: int, seed: int = 0, policy=None, prepare=None) ->
             m = s.metrics
             rec = {"alive": alive, "done": s.done * alive, "keypoint_error": m["keypoint_error"],
                    "success": m["success"], "reward": s.reward, "qpos": s.info["step_qpos"],
-                   "ref_index": s.info["step_ref_index"], **{f"term/{t}": m[f"term/{t}"] for t in TERMINATIONS}}
+                   "ref_index": s.info["step_ref_index"], **{f"term/{t}": m[f"term/{t}"] for t in TERMINATIONS},
+                   **{k: v for k, v in m.items() if k.startswith("reward/")}}
             return (s, alive * (1.0 - s.done)), rec
 
         _, recs = jax.lax.scan(body, (state, jnp.ones(num_episodes)), jax.random.split(k_act, S))
@@ -91,9 +96,13 @@ def rollout(env, num_episodes: int, seed: int = 0, policy=None, prepare=None) ->
     ref_index = np.where(alive, recs["ref_index"], -1).T.astype(np.int32)
     z0 = float(np.asarray(env.ref.frames["object_pos"])[0, 2])
     lift = np.nanmax(qpos[..., env.layout.object_qadr + 2], axis=1) - z0  # every episode runs >= 1 step
+    terms = {k.removeprefix("reward/"): np.where(alive, v, 0.0).T for k, v in recs.items() if k.startswith("reward/")}
+    t_ref = np.asarray(env.ref.t)
+    pickup = int(np.searchsorted(t_ref, float(env.ref.t_pickup) - 1e-6))  # the first frame at or after it
     return Rollouts(keypoint_error=err, length=length, success=recs["success"][last, cols] > 0.5,
                     termination=term.astype(str), reward=np.where(alive, recs["reward"], 0.0).sum(axis=0),
-                    dt=float(env.dt), qpos=qpos, ref_index=ref_index, object_lift=lift)
+                    dt=float(env.dt), qpos=qpos, ref_index=ref_index, object_lift=lift, reward_terms=terms,
+                    pickup_index=pickup)
 
 
 def summarize(r: Rollouts) -> dict:
@@ -118,6 +127,24 @@ def summarize(r: Rollouts) -> dict:
     if r.object_lift is not None:
         out["episode_object_lift_max_m"] = [float(x) for x in r.object_lift]
         out["object_lift_max_mean_m"] = float(np.mean(r.object_lift))
+    if r.reward_terms:
+        out["reward_terms_per_step"] = reward_terms_per_step(r)
+    return out
+
+
+def reward_terms_per_step(r: Rollouts) -> dict[str, dict[str, float]]:
+    """term -> the mean of its weighted value over the episodes' steps: ``all`` of them, and those
+    that tracked a reference frame before / at or after the pickup (``before_pickup`` /
+    ``after_pickup``; None where no episode had such a step). Sum over the terms of ``all`` times
+    the steps, plus the early-termination penalties, is the episodes' summed reward."""
+    alive = r.ref_index >= 0
+    phases = {"all": alive}
+    if r.pickup_index is not None:
+        phases.update(before_pickup=alive & (r.ref_index < r.pickup_index),
+                      after_pickup=alive & (r.ref_index >= r.pickup_index))
+    out = {}
+    for k, v in r.reward_terms.items():
+        out[k] = {ph: float(v[mask].mean()) if mask.any() else None for ph, mask in phases.items()}
     return out
 
 
