@@ -20,6 +20,8 @@ its position error first exceeds 3 cm (against the pickup frame), the error at p
 the hand-object and object-table normal forces just before the pickup, and the finger servos'
 largest force. Writes ``benchmarks/results/diagnose_grip.json`` (``--out`` elsewhere).
 ``--finger-kp-scale K`` multiplies the finger servos' kp and kd by K (force limits as they are).
+``--cone elliptic`` (and ``--impratio R``) replays with MuJoCo's elliptic friction cones (and that
+ratio of frictional to normal impedance) instead of the scene's pyramidal cones.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ WRIST = 6  # the floating wrist's actuators come first
 class Replay:
     """One scene and reference, replayed through the position servos."""
 
-    def __init__(self, run: Path, finger_kp_scale: float = 1.0):
+    def __init__(self, run: Path, finger_kp_scale: float = 1.0, cone: str = "pyramidal", impratio: float = 1.0):
         with np.load(run / "reference.npz") as z:
             self.arrays = {k: z[k] for k in z.files}
         self.meta = json.loads(str(self.arrays.pop("__header__")))["meta"]
@@ -63,10 +65,14 @@ class Replay:
         self.site_geoms = [[g for g in range(m.ngeom) if m.geom_bodyid[g] == m.site_bodyid[s] and collides(g)]
                            for s in self.sites]
         self.mask = self.arrays["contact_mask"]
+        self.tip_geoms = [g for g in range(m.ngeom) if m.geom(g).name.endswith("_tip") and collides(g)
+                          and m.geom_bodyid[g] not in self.obj_bodies]
         # the finger servos' kp and kd times finger_kp_scale (gainprm[0] = kp, biasprm[1] = -kp,
         # biasprm[2] = -kd), force limits unchanged: how a stiffer servo than the scene's would grip
         for prm, col in ((m.actuator_gainprm, 0), (m.actuator_biasprm, 1), (m.actuator_biasprm, 2)):
             prm[WRIST:, col] *= finger_kp_scale
+        m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC if cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
+        m.opt.impratio = impratio
 
     # ---------------------------------------------------------------- squeeze targets
     def squeeze_offsets(self, depth: float) -> np.ndarray:
@@ -114,7 +120,7 @@ class Replay:
         oq = self.obj_q
         rest_z = float(self.qref[0, oq + 2])
         err = np.zeros(stop - start)
-        gain, servo, forces = 0.0, 0.0, {}
+        gain, servo, forces, pose = 0.0, 0.0, {}, {}
         for j, i in enumerate(range(start, stop)):
             d.ctrl[:] = self.qref[i, self.act_q] + offsets[i]
             d.ctrl[:WRIST] = self.qref[min(i + wrist_lead, self.T - 1), self.act_q[:WRIST]] + offsets[i, :WRIST]
@@ -124,11 +130,24 @@ class Replay:
             servo = max(servo, float(np.abs(d.actuator_force[WRIST:]).max()))
             if probe is not None and i == probe:
                 forces = self.object_forces()
+                pose = self.pose_at(i)
         late = np.flatnonzero(err > 0.03)
         return {"height_gain_mm": round(1e3 * gain, 1),
                 "first_error_over_3cm_frame": int(start + late[0]) if len(late) else None,
                 "error_at_pickup_plus_0.5s_mm": round(1e3 * float(err[min(self.pickup + 60, stop - 1) - start]), 1),
-                "forces_before_pickup_N": forces, "finger_servo_max_Nm": round(servo, 3), "_err": err}
+                "forces_before_pickup_N": forces, **pose, "finger_servo_max_Nm": round(servo, 3), "_err": err}
+
+    def pose_at(self, i: int) -> dict:
+        """How far the object has turned from the reference's pose at frame ``i`` [deg], and each
+        fingertip geom's gap to it [mm] (negative: penetrating): a squeeze that pushes the lying
+        tool away before the lift shows here."""
+        m, d, oq = self.m, self.d, self.obj_q
+        q, qr = d.qpos[oq + 3:oq + 7], self.qref[i, oq + 3:oq + 7]
+        angle = 2.0 * np.degrees(np.arccos(min(1.0, abs(float(np.dot(q, qr)) / np.linalg.norm(q)))))
+        fromto = np.zeros(6)
+        gaps = {m.geom(t).name: round(1e3 * min(mujoco.mj_geomDistance(m, d, t, g, 0.1, fromto) for g in self.obj_geoms), 1)
+                for t in self.tip_geoms}
+        return {"object_turned_before_pickup_deg": round(angle, 1), "tip_gaps_before_pickup_mm": gaps}
 
     def object_forces(self) -> dict:
         """Normal force on the object per touching body (the table as 'world')."""
@@ -198,6 +217,8 @@ def main() -> None:
     ap.add_argument("--wrist-bound", type=float, default=0.04, help="search bound on the wrist offset [m]")
     ap.add_argument("--finger-kp-scale", type=float, default=1.0,
                     help="finger servos' kp and kd times this (force limits unchanged)")
+    ap.add_argument("--cone", choices=["pyramidal", "elliptic"], default="pyramidal", help="friction cone")
+    ap.add_argument("--impratio", type=float, default=1.0, help="frictional to normal constraint impedance")
     ap.add_argument("--seed", type=int, default=0, help="the search's seed")
     ap.add_argument("--out", type=Path, default=RESULTS / "diagnose_grip.json")
     args = ap.parse_args()
@@ -205,12 +226,14 @@ def main() -> None:
            "machine": platform.machine(), "mujoco": mujoco.__version__, "pairs": {}}
     if args.finger_kp_scale != 1.0:
         doc["finger_kp_scale"] = args.finger_kp_scale
+    if args.cone != "pyramidal" or args.impratio != 1.0:
+        doc.update(cone=args.cone, impratio=args.impratio)
     if args.search:
         doc["search_seed"] = args.seed
     print(f"{'pair':18s} {'squeeze':>8s} {'lead':>5s} {'gain mm':>8s} {'>3cm at':>8s} {'pickup':>7s} "
           f"{'err +0.5s mm':>12s}  forces before pickup [N]")
     for run in args.runs:
-        r = Replay(run, args.finger_kp_scale)
+        r = Replay(run, args.finger_kp_scale, args.cone, args.impratio)
         rows = []
         for depth in args.depths:
             for lead in sorted({0, args.wrist_lead}):

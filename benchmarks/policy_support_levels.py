@@ -3,20 +3,24 @@ start (evaluation settings: full gravity, randomisation on, no augmentation) wit
 at fixed levels (no fade), in the MJX env on the CPU.
 
     python benchmarks/policy_support_levels.py runs/screwdriver-leap checkpoints/screwdriver-leap/policy.npz \
-        [--levels 0 0.01 0.02 0.04] [--episodes 8] [--out FILE]
+        [--levels 0 0.01 0.02 0.04] [--episodes 8] [--zero-residual] [--out FILE]
 
 Training evaluates without support, but trains where each env's level has settled; a policy that
 runs every episode to the demo's end at its envs' level and none at 0 has learned a grip that is
 the support's. Per level: success, episode lengths and mean keypoint error; and, from the
 reference's first expected fingertip contact to the pickup, the mean distance of each fingertip to
 the object, the policy's and the reference's (a policy that keeps its fingers off the lying tool
-and snatches it at the pickup shows there). Writes
-``benchmarks/results/policy_support_levels_<pair>.json``.
+and snatches it at the pickup shows there); and what each reward term paid per step before and
+after the pickup (`stages.evaluate.evaluate.reward_terms_per_step`). ``--zero-residual`` runs the
+zero residual instead, in the policy's env config (its reward and recipe): where the two differ
+by term is what the policy has learned to earn, and to give up. Writes
+``benchmarks/results/policy_support_levels_<pair>.json`` (``..._zero_residual.json``).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import time
 from pathlib import Path
@@ -62,6 +66,7 @@ def main() -> None:
     ap.add_argument("--levels", nargs="+", type=float, default=list(LEVELS))
     ap.add_argument("--episodes", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--zero-residual", action="store_true", help="the zero residual in the policy's env config")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     prepare_jax()
@@ -69,6 +74,7 @@ def main() -> None:
     from stages.common.ppo_config import default_ppo_config, eval_env_config
     from stages.env.config import ConfigDict, apply_overrides
     from stages.env.factory import make_env
+    from stages.evaluate.evaluate import reward_terms_per_step
 
     bundle = read_policy(args.policy)
     task, hand = bundle.meta["task"], bundle.meta["hand"]
@@ -77,7 +83,7 @@ def main() -> None:
     cfg = apply_overrides(eval_env_config(env_cfg, ppo_cfg), {"augment": {"enabled": False},
                                                              "support": {"enabled": True, "adaptive": False}})
     env = make_env(task, hand, scene_xml=args.run / "scene.xml", reference=args.run / "reference.npz", cfg=cfg)
-    policy = make_brax_policy(bundle.network, bundle.brax_params(), deterministic=True)
+    policy = None if args.zero_residual else make_brax_policy(bundle.network, bundle.brax_params(), deterministic=True)
     t0 = time.time()
     r = rollouts_at_levels(env, policy, args.levels, args.episodes, args.seed)
     wall = time.time() - t0
@@ -96,6 +102,7 @@ def main() -> None:
     doc = {"benchmark": "a policy at fixed object-support levels (MJX on the CPU, the demo's start, evaluation "
                         "settings, no augmentation)",
            "pair": f"{task}-{hand}", "policy": str(args.policy), "policy_env_steps": bundle.meta.get("env_steps"),
+           "zero_residual": args.zero_residual,
            "episodes_per_level": args.episodes, "seed": args.seed, "machine": platform.machine(),
            "pickup_step": pickup, "approach_steps": [first, pickup], "tips": [m.geom(t).name for t in tips],
            "reference_tip_distance_mm": np.round(1000 * ref_tips.mean(axis=0), 1).tolist(),
@@ -113,11 +120,13 @@ def main() -> None:
         row = {"level": level, "success_rate": float(r.success[cols].mean()), "lengths": r.length[cols].tolist(),
                "length_mean": float(r.length[cols].mean()),
                "keypoint_error_mean_mm": round(float(np.nanmean(r.keypoint_error[cols])) * 1000, 2),
-               "policy_tip_distance_mm": tips_mm}
+               "policy_tip_distance_mm": tips_mm,
+               "reward_terms_per_step": reward_terms_per_step(dataclasses.replace(
+                   r, ref_index=r.ref_index[cols], reward_terms={k: v[cols] for k, v in r.reward_terms.items()}))}
         doc["levels"].append(row)
         print(f"{level:6.3f} {row['success_rate']:8.2f} {row['length_mean']:7.1f} {row['keypoint_error_mean_mm']:6.1f}"
               f"  {tips_mm}")
-    out = args.out or RESULTS / f"policy_support_levels_{task}_{hand}.json"
+    out = args.out or RESULTS / f"policy_support_levels_{task}_{hand}{'_zero_residual' if args.zero_residual else ''}.json"
     write_json(out, doc)
     print(f"wrote {out}")
 
