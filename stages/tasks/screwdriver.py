@@ -89,10 +89,15 @@ def use_index(t, pos, quat, joint, pickup: int) -> int:
     return pickup + int(up[0]) if len(up) else pickup
 
 
+# [m] the thumb's target along the handle from the grasp centre (body y): across from index and middle
+THUMB_AXIAL = -0.01
+
+
 def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verbose: bool = False):
-    """Fingertip grasp of the handle from above (four fingers on the far side, thumb on the near
-    side), lift, turn upright (body -y along world +z, tip down) about the grasp, spin 1.2 turns
-    about the vertical through the screwdriver's axis. ``kit``: stages.synth.tasks.TOOLKIT."""
+    """Fingertip grasp of the handle from above (four fingers on the far side, the thumb on the near
+    side across from the index and middle), lift, turn upright (body -y along world +z, tip down)
+    about the grasp, spin 1.2 turns about the vertical through the screwdriver's axis. ``kit``:
+    stages.synth.tasks.TOOLKIT."""
     ik = kit.ik
     obj = kit.load_object("screwdriver", 1.0)
     fld = kit.ObjectField(obj)
@@ -115,7 +120,13 @@ def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verb
     scene = ik.Scene(fld, p_rest, mat_to_quat(np.eye(3)), None)
     tips = (4, 8, 12, 16, 20)
     c_world = p_rest + np.array([0.0, grip_y, 0.0])
-    targets = ik.Targets(gaps=[(k_, 0.001, 3.0) for k_ in tips],
+    # the thumb tip on the near side of the handle, across from the index and middle (1 mm of skin
+    # gap; the tool lies on its handle, so the rest height is the handle's radius). Left to the skin
+    # gaps alone, the thumb settled on the handle's end by the shaft, opposed only by the little
+    # finger, and a hand without one (LEAP) kept a grasp no squeeze balances: its three fingers
+    # pushed the lying tool round (README "Why the replayed reference drops the object")
+    thumb_at = c_world + np.array([-(obj.rest_height + kit.hand.FINGER_RADIUS + 0.001), THUMB_AXIAL, -0.002])
+    targets = ik.Targets(points=[(4, thumb_at, 1.0)], gaps=[(k_, 0.001, 3.0) for k_ in tips],
                          heights=[(k_, c_world[2] - 0.002, 0.3) for k_ in tips])
     g = ik.solve(targets, scene, R_ref, c_world + np.array([-0.09, 0.0, 0.05]), q_ref, free_wrist=True,
                  R_ref=R_ref, q_ref=q_ref, w_rot=0.05)
@@ -125,10 +136,9 @@ def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verb
     wR, wp, q = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 20))
     pre = t < script.t_pick
     q_open = g.q.copy()
-    q_open[4:] *= 0.35
-    q_open[:4] = 0.5 * g.q[:4]
+    q_open[4:] *= 0.35  # the fingers open; the thumb comes in shaped, from the near side, beside the handle
     wR[pre], wp[pre], q[pre] = kit.approach(t[pre], 0.3 * k, script.t_pick - 0.15 * k, g.R, g.p, q_open, g.q,
-                                            np.array([0.0, 0.0, 0.07]), 0.55)
+                                            np.array([-0.04, 0.0, 0.07]), 0.55)
     post = ~pre
     wR[post], wp[post] = kit.held(R_o[post], p_o[post], R_bw, p_bw)
     q[post] = g.q
