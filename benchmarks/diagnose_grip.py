@@ -36,6 +36,8 @@ import mujoco
 import numpy as np
 from results_files import write_json
 
+from stages.common.grip import squeeze_offsets
+
 RESULTS = Path(__file__).resolve().parent / "results"
 WRIST = 6  # the floating wrist's actuators come first
 
@@ -76,38 +78,9 @@ class Replay:
 
     # ---------------------------------------------------------------- squeeze targets
     def squeeze_offsets(self, depth: float) -> np.ndarray:
-        """(T, nu) finger target offsets pushing each contacting site ``depth`` past the surface."""
-        m, d = self.m, mujoco.MjData(self.m)
-        out = np.zeros((self.T, m.nu))
-        if depth <= 0:
-            return out
-        fromto = np.zeros(6)
-        jac = np.zeros((3, m.nv))
-        for i in range(self.T):
-            d.qpos[:] = self.qref[i]
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
-            for k in np.flatnonzero(self.mask[i]):
-                best, witness = np.inf, None
-                for g1 in self.site_geoms[k]:
-                    for g2 in self.obj_geoms:
-                        dist = mujoco.mj_geomDistance(m, d, g1, g2, 0.05, fromto)
-                        if dist < best:
-                            best, witness = dist, fromto.copy()
-                if witness is None:
-                    continue
-                n = witness[3:] - witness[:3]
-                if np.linalg.norm(n) < 1e-9:
-                    continue
-                n = n / np.linalg.norm(n) * (1.0 if best > 0 else -1.0)
-                mujoco.mj_jacSite(m, d, jac, None, self.sites[k])
-                cols = [a for a in range(WRIST, m.nu) if np.abs(jac[:, self.act_dof[a]]).sum() > 1e-9]
-                J = jac[:, self.act_dof[cols]]
-                dx = n * (max(best, 0.0) + depth)
-                out[i, cols] += J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(3), dx)
-        w = 12  # 0.1 s box filter: targets that do not jump when a contact starts
-        pad = np.pad(out, ((w // 2, w - w // 2 - 1), (0, 0)), mode="edge")
-        return np.stack([np.convolve(pad[:, a], np.ones(w) / w, "valid") for a in range(m.nu)], 1)
+        """(T, nu) finger target offsets pushing each contacting site ``depth`` past the surface
+        (`stages.common.grip.squeeze_offsets`, what a recipe's ``action.squeeze`` adds)."""
+        return squeeze_offsets(self.m, self.qref, self.mask, self.meta["keypoint_sites"], sorted(self.obj_bodies), depth)
 
     # ---------------------------------------------------------------- replay
     def run(self, offsets: np.ndarray, wrist_lead: int = 0, start: int = 0, stop: int | None = None,

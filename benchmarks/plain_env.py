@@ -4,7 +4,8 @@
 ``stages/env/configs``, ``make_env`` on ``run/scene.xml`` and ``run/reference.npz``) and steps its
 ``mj_model`` the env's way: an episode from the demo's start, nominal physics (no randomisation,
 no augmentation, no observation noise), each policy step holds the targets
-``q_ref(i + decimation) + offset`` for ``decimation`` physics steps, the object support (optional)
+``q_ref(i + decimation) + squeeze + offset`` for ``decimation`` physics steps (the recipe's
+squeeze, ``action.squeeze``, where it has one), the object support (optional)
 blended after every physics step with the env's own ``support.blend``, and the keypoint-error
 termination after each policy step.
 """
@@ -38,6 +39,9 @@ class PlainEnv:
         self.act_q = np.asarray(env._act_qadr)
         self.act_dof = env._act_dofs()
         self.qvel_ref = np.asarray(env._robot_qvel_ref, np.float64)
+        # the actuators' reference targets: the joints, plus the recipe's squeeze where it has one
+        self.target_ref = self.qref[:, self.act_q] + (np.asarray(frames["target_offset"], np.float64)
+                                                      if "target_offset" in frames else 0.0)
         self.kp_local = np.asarray(env._kp_local, np.float64)
         self.kp_body = np.asarray(env._kp_body)
         self.dec = int(cfg.sim.decimation)
@@ -67,7 +71,7 @@ class PlainEnv:
         mujoco.mju_quat2Mat(R, self.qref[0, oa + 3:oa + 7])
         d.qvel[od:od + 3] = self._sup_ref[0]["object_lin_vel"]
         d.qvel[od + 3:od + 6] = R.reshape(3, 3).T @ self._sup_ref[0]["object_ang_vel"]
-        d.ctrl[:] = np.clip(self.qref[0, self.act_q], self.lo, self.hi)
+        d.ctrl[:] = np.clip(self.target_ref[0], self.lo, self.hi)
         mujoco.mj_forward(m, d)
         return self.snapshot()
 
@@ -97,7 +101,7 @@ class PlainEnv:
         err = []
         for k, off in enumerate(offsets):
             i = min((n0 + k + 1) * self.dec, self.T - 1)
-            d.ctrl[:] = np.clip(self.qref[i, self.act_q] + off, self.lo, self.hi)
+            d.ctrl[:] = np.clip(self.target_ref[i] + off, self.lo, self.hi)
             for _ in range(self.dec):
                 mujoco.mj_step(m, d)
                 if support_level > 0:

@@ -72,6 +72,7 @@ def test_a_hand_by_path_gets_its_yaml_values_and_the_task_ranges_at_its_scale(tm
     b["support"]["zero_below"] = 0.0
     b["reward"]["terms"]["contacts"]["weight"] = b["reward"]["terms"]["fingertips"]["weight"] = 0.0
     b["rsi"]["failure_weight"] = 0.0
+    b["action"]["squeeze"] = 0.0
     assert a == b
 
     def no_env_scale_2(raw):

@@ -14,6 +14,9 @@ from stages.train.config import default_ppo_config, load_ppo_config
 TASKS = ("scissors", "screwdriver")
 # what the WUJI env recipe sets beyond the LEAP one (nested keys) and why: README "Training recipe per pair"
 WUJI_ONLY = {"action": {"alpha_finger": 0.3}}
+# what a LEAP env recipe sets that the WUJI one does not: screwdriver-leap's squeeze in the targets
+# (WUJI's vendor servos turn a 3-5 mm squeeze into no lift: README "A squeeze in the targets")
+LEAP_ONLY = {"screwdriver": {"action": {"squeeze": 0.003}}}
 
 
 def _yaml(path):
@@ -23,6 +26,10 @@ def _yaml(path):
 @pytest.mark.parametrize("task", TASKS)
 def test_wuji_env_recipe_is_leaps_plus_the_finger_residual(task):
     leap, wuji = _yaml(ENV_DIR / f"{task}-leap.yaml"), _yaml(ENV_DIR / f"{task}-wuji.yaml")
+    for section, keys in LEAP_ONLY.get(task, {}).items():
+        assert {k: leap[section].pop(k) for k in keys} == keys
+        if not leap[section]:
+            del leap[section]
     assert {k: v for k, v in wuji.items() if k not in WUJI_ONLY} == leap
     assert {k: wuji[k] for k in WUJI_ONLY} == WUJI_ONLY
     # read by default for the pair, over the hand's own env section (hand.yaml: 0.25)

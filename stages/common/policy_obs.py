@@ -77,12 +77,17 @@ class TrackingIO:
     decimation: int
     action_clip: float = 2.0
     finger_offset: np.ndarray | None = None
+    # (T, nu) added to the reference's targets: the env config's squeeze (stages/common/grip.py)
+    target_offset: np.ndarray | None = None
     ref_index: int = 0
     prev_q: np.ndarray | None = field(default=None, repr=False)
     last_action: np.ndarray | None = field(default=None, repr=False)
 
     @classmethod
-    def from_config(cls, m: mujoco.MjModel, qpos_ref: np.ndarray, env_config: Mapping[str, Any]) -> "TrackingIO":
+    def from_config(cls, m: mujoco.MjModel, qpos_ref: np.ndarray, env_config: Mapping[str, Any],
+                    target_offset: np.ndarray | None = None) -> "TrackingIO":
+        """``target_offset``: the reference's squeeze (`stages.common.grip.reference_target_offsets`)
+        where the env config has one."""
         sim = env_config["sim"]
         lo, hi = ctrl_limits(m, bool(sim.get("unclamp_unlimited_hinges", True)))
         qpos_ref = np.asarray(qpos_ref, np.float64)
@@ -90,7 +95,8 @@ class TrackingIO:
             raise InputError(None, "qpos", f"has shape {qpos_ref.shape}, the scene has nq = {m.nq}")
         return cls(qpos_ref=qpos_ref, act_qadr=actuated_qpos_addresses(m),
                    alpha=alpha_vector(env_config["action"], m.nu), ctrl_lo=lo, ctrl_hi=hi,
-                   decimation=int(sim["decimation"]), action_clip=float(env_config["action"].get("clip", 2.0)))
+                   decimation=int(sim["decimation"]), action_clip=float(env_config["action"].get("clip", 2.0)),
+                   target_offset=None if target_offset is None else np.asarray(target_offset, np.float64))
 
     @property
     def nu(self) -> int:
@@ -110,7 +116,9 @@ class TrackingIO:
         return self.ref_index >= self.num_frames - 1
 
     def reference_targets(self, i: int) -> np.ndarray:
-        return self.qpos_ref[min(i, self.num_frames - 1), self.act_qadr]
+        i = min(i, self.num_frames - 1)
+        q = self.qpos_ref[i, self.act_qadr]
+        return q if self.target_offset is None else q + self.target_offset[i]
 
     def reset(self, q: np.ndarray, ref_index: int = 0) -> None:
         """Start an episode at reference frame ``ref_index`` with the robot at joints ``q``."""

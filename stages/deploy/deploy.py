@@ -17,6 +17,7 @@ import numpy as np
 
 from stages.common.artifacts import check_output, provenance, read_mcap, read_npz
 from stages.common.errors import InputError
+from stages.common.grip import reference_target_offsets
 from stages.common.hand_sim import ControlSim, hand_actuators, load_model
 from stages.common.policy import read_policy
 from stages.common.policy_obs import TrackingIO, actuated_qpos_addresses, ctrl_limits
@@ -75,7 +76,7 @@ def policy_setup(policy: str | Path, reference: str | Path, scene: str | Path) -
     m = load_scene(scene)
     check_reference_scene(reference, ref.meta, int(ref.data["qpos"].shape[1]), m, scene)
     cfg = bundle.meta["env_config"]
-    io = TrackingIO.from_config(m, ref.data["qpos"], cfg)
+    io = TrackingIO.from_config(m, ref.data["qpos"], cfg, reference_target_offsets(m, ref.data, ref.meta, cfg["action"]))
     net = bundle.network
     if int(net["observation_size"][net["policy_obs_key"]]) != io.observation_size or int(net["action_size"]) != m.nu:
         raise InputError(policy, "meta.network.observation_size", f"is {net['observation_size']} with "

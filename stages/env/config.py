@@ -62,8 +62,10 @@ def default_config(task: str, hand: str | Path) -> ConfigDict:
     ), type_safe=False)
     # residual action: q_target = q_ref(t) + alpha * a (per DoF); a in [-1, 1] nominally
     # alpha: None (use the three group values) or a list with one value per actuator (6 wrist + J)
+    # squeeze: [m] the contacting keypoints' targets pressed past the object's surface
+    # (stages/common/grip.py), added to the reference's targets; 0: the reference's own targets
     c.action = ConfigDict(dict(alpha_wrist_pos=0.04, alpha_wrist_rot=0.25, alpha_finger=0.25,
-                               alpha=None, clip=2.0), type_safe=False)
+                               alpha=None, clip=2.0, squeeze=0.0), type_safe=False)
     table = {k: {"shaping": v[0], "scale": v[1], "weight": v[2]} for k, v in reward.REWARD_TABLE.items()}
     c.reward = ConfigDict(dict(terms=table, early_termination=reward.EARLY_TERMINATION,
                                contact_force=reward.CONTACT_FORCE))

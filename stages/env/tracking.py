@@ -1,6 +1,7 @@
 """TrackingEnv: a brax ``Env`` on MJX where a residual policy tracks an (augmented) reference.
 
-Control: q_target = q_ref(t + dt_ctrl) + alpha * a + finger_offset, PD position actuators,
+Control: q_target = q_ref(t + dt_ctrl) + squeeze(t + dt_ctrl) + alpha * a + finger_offset, PD
+position actuators (squeeze: ``cfg.action.squeeze``, stages/common/grip.py; none by default),
 ``decimation`` physics substeps of ``dt`` per policy step. Observations are a dict:
 ``state`` (actor: noisy, lagged object position, rot6d, joint angle, robot joints at t and t-1,
 last action, phase) and ``privileged_state`` (critic: the clean values plus fingertip positions,
@@ -33,7 +34,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from stages.common import augmentation as aug
-from stages.common import jmath, pairs
+from stages.common import grip, jmath, pairs
 
 from . import contacts, curriculum, observation, randomize, starts, support
 from . import reward as rew
@@ -131,6 +132,11 @@ class TrackingEnv(Env):
         self._tips_term = rew.term_weight(terms, "fingertips") > 0
         if self._tips_term:
             self.ref.frames["fingertip_pos"] = jnp.asarray(reference_fingertips(m, qpos, L.fingertip_sites), jnp.float32)
+        # the squeeze in the targets (a frame field, so the step reads it with the reference's qpos)
+        squeeze = grip.reference_target_offsets(m, ref_arrays, ref_meta, cfg.action)
+        self._squeeze = squeeze is not None
+        if self._squeeze:
+            self.ref.frames["target_offset"] = jnp.asarray(squeeze, jnp.float32)
 
     # ------------------------------------------------------------------ brax contract
     @property
@@ -158,6 +164,12 @@ class TrackingEnv(Env):
         return int(self.cfg.sim.episode_steps)
 
     # ------------------------------------------------------------------ pieces
+    def reference_targets(self, f: dict):
+        """The actuators' targets of reference frame ``f`` before the residual: its joints, plus
+        the squeeze where the config has one."""
+        q = f["qpos"][self._act_qadr]
+        return q + f["target_offset"] if self._squeeze else q
+
     def ref_frame(self, i, off: aug.Offsets) -> dict:
         f = self.ref.frame(i)
         return aug.augment_frame(f, self.ref.t[i], self.ref.t_pickup, self.ref.t_use, off, self.layout.chain,
@@ -264,7 +276,7 @@ class TrackingEnv(Env):
         qvel = qvel.at[od:od + 3].set(f["object_lin_vel"]).at[od + 3:od + 6].set(R.T @ f["object_ang_vel"])
         model = self._model(params, gravity)
         data = mjx.make_data(model)
-        ctrl = jnp.clip(f["qpos"][self._act_qadr] + params["finger_offset"], self._ctrl_lo, self._ctrl_hi)
+        ctrl = jnp.clip(self.reference_targets(f) + params["finger_offset"], self._ctrl_lo, self._ctrl_hi)
         data = data.replace(qpos=qpos, qvel=qvel, ctrl=ctrl)
         data = mjx.kinematics(model, data)
         lag = observation.sample_lag(keys[7], cfg.obs.max_lag)
@@ -344,7 +356,7 @@ class TrackingEnv(Env):
         params = info["dr"]
         model = self._model(params, info["gravity"])
         a = jnp.clip(action, -cfg.action.clip, cfg.action.clip)  # control; the reward sees the raw action
-        target = f["qpos"][self._act_qadr] + self._alpha * a + params["finger_offset"]
+        target = self.reference_targets(f) + self._alpha * a + params["finger_offset"]
         target = jnp.clip(target, self._ctrl_lo, self._ctrl_hi)
 
         # random pushes (curriculum)

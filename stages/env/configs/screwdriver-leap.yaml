@@ -36,3 +36,9 @@ reward:
 # at this budget uniform starts spend most samples on stretches the policy already tracks
 rsi:
   failure_weight: 0.5
+# press the contacting fingertips' targets 3 mm past the tool's surface (stages/common/grip.py):
+# the retargeted tips sit 0.8 mm off it and press nothing, so the replayed reference never held the
+# tool; with the squeeze the zero residual lifts it in every evaluation episode (126-260 mm) and
+# its episodes run 85-155 steps instead of 74-78 (README "A squeeze in the targets")
+action:
+  squeeze: 0.003

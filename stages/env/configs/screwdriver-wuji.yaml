@@ -51,5 +51,7 @@ rsi:
 # search the best constant offsets within +-0.3 rad lift the screwdriver 19 cm and carry it further
 # (40 mm mean error from the pickup to the demo's end, benchmarks/results/diagnose_grip_wuji.json)
 # than within +-0.25 (261 mm, diagnose_grip_wuji_bound025.json), which drop it sooner.
+# no squeeze in the targets (screwdriver-leap's action.squeeze): with the vendor servos' kp a 3-5 mm
+# squeeze lifts the tool 0.0-0.1 mm (benchmarks/diagnose_grip.py, README "A squeeze in the targets")
 action:
   alpha_finger: 0.3
