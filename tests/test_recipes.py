@@ -14,9 +14,10 @@ from stages.train.config import default_ppo_config, load_ppo_config
 TASKS = ("scissors", "screwdriver")
 # what the WUJI env recipe sets beyond the LEAP one (nested keys) and why: README "Training recipe per pair"
 WUJI_ONLY = {"action": {"alpha_finger": 0.3}}
-# what a LEAP env recipe sets that the WUJI one does not: screwdriver-leap's squeeze in the targets
-# (WUJI's vendor servos turn a 3-5 mm squeeze into no lift: README "A squeeze in the targets")
-LEAP_ONLY = {"screwdriver": {"action": {"squeeze": 0.003}}}
+# what a LEAP env recipe sets otherwise than the WUJI one: screwdriver-leap's squeeze in the targets
+# (WUJI's vendor servos turn a 3-5 mm squeeze into no lift: README "A squeeze in the targets") and
+# the support's start it allows (the squeezed zero residual passes the success gate down to 0.05)
+LEAP_ONLY = {"screwdriver": {"action": {"squeeze": 0.003}, "support": {"start": 0.1}}}
 
 
 def _yaml(path):
@@ -28,8 +29,11 @@ def test_wuji_env_recipe_is_leaps_plus_the_finger_residual(task):
     leap, wuji = _yaml(ENV_DIR / f"{task}-leap.yaml"), _yaml(ENV_DIR / f"{task}-wuji.yaml")
     for section, keys in LEAP_ONLY.get(task, {}).items():
         assert {k: leap[section].pop(k) for k in keys} == keys
-        if not leap[section]:
-            del leap[section]
+        for k in keys:
+            wuji.get(section, {}).pop(k, None)  # the WUJI recipe keeps its own value, or none
+        for recipe in (leap, wuji):
+            if section in recipe and not recipe[section]:
+                del recipe[section]
     assert {k: v for k, v in wuji.items() if k not in WUJI_ONLY} == leap
     assert {k: wuji[k] for k in WUJI_ONLY} == WUJI_ONLY
     # read by default for the pair, over the hand's own env section (hand.yaml: 0.25)

@@ -3,10 +3,11 @@
 # episodes succeed (stages/env/support.py); evaluation always runs without it.
 support:
   enabled: true
-  # start where the fade begins to matter: above 0.3 the blend alone keeps the zero-residual replay
-  # within 6 mm (sag 5 mm at 0.3), and the 2 cm success gate lets it fall to ~0.15 with nothing
-  # learned (benchmarks/support_levels.py); from 1.0 that stretch took ~90 of ~600 iterations
-  start: 0.3
+  # start where the fade begins to matter: with the squeeze (action, below) the zero-residual
+  # replay runs to the demo's end and passes the 2 cm success gate down to a level of 0.05 (2.8 mm
+  # mean at 0.1; benchmarks/support_levels.py, README "A squeeze in the targets"), so 0.1 skips
+  # the ~7 good episodes per env that 0.3 -> 0.1 would take with nothing learned
+  start: 0.1
   # a failure raises the level by 15 % of itself (+0.002) rather than by a fixed 0.02: the fixed
   # step held the screwdriver-leap link at 0.08 with 62 % of its episodes succeeding (support.py)
   up: 0.002
