@@ -31,31 +31,22 @@ from diagnose_grip import WRIST, Replay
 from results_files import write_json
 from scipy.optimize import lsq_linear
 
+from stages.common.grip import closest_point
+
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def contact_frames(r: Replay, i: int, d: mujoco.MjData):
     """Per fingertip geom at reference frame ``i``: (geom, witness point on the tip, unit normal
-    from the tip towards the object, gap [m])."""
-    m = r.m
+    from the tip towards the object, gap [m]) (`stages.common.grip.closest_point`)."""
     d.qpos[:] = r.qref[i]
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
-    fromto = np.zeros(6)
+    mujoco.mj_kinematics(r.m, d)
+    mujoco.mj_comPos(r.m, d)
     out = []
     for t in r.tip_geoms:
-        best, wit = np.inf, None
-        for g in r.obj_geoms:
-            dist = mujoco.mj_geomDistance(m, d, t, g, 0.05, fromto)
-            if dist < best:
-                best, wit = dist, fromto.copy()
-        if wit is None:
-            continue
-        n = wit[3:] - wit[:3]
-        norm = np.linalg.norm(n)
-        if norm < 1e-9:  # touching: the normal from the tip geom's centre to the object point
-            n, norm = wit[3:] - d.geom_xpos[t], np.linalg.norm(wit[3:] - d.geom_xpos[t])
-        out.append((t, wit[:3].copy(), n / norm * (1.0 if best >= 0 else -1.0), best))
+        dist, point, _, n = closest_point(r.m, d, [t], r.obj_geoms)
+        if point is not None:
+            out.append((t, point, n, dist))
     return out
 
 

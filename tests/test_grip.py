@@ -48,6 +48,10 @@ def gap(m, q, g1, g2):
 def test_squeeze_puts_the_tip_depth_inside(near_contact):
     m, q, tip, handle, bodies, sites = near_contact
     assert gap(m, q, tip, handle) == pytest.approx(0.003, abs=2e-4)
+    # the object's bodies as the env's layout has them (grip keeps a JAX-free twin for deploy)
+    from stages.common.scene_layout import scene_layout
+
+    assert bodies == scene_layout(m).object_bodies.tolist()
     T = 5
     qpos = np.repeat(q[None], T, 0)
     mask = np.zeros((T, 1), bool)

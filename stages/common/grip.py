@@ -27,6 +27,23 @@ SMOOTH_FRAMES = 12  # 0.1 s at the references' 120 Hz
 ITERATIONS = 3  # Gauss-Newton steps per contact: the first alone overshoots a 5 mm move by ~1 mm
 
 
+def closest_point(m: mujoco.MjModel, d: mujoco.MjData, geoms: Sequence[int], others: Sequence[int]):
+    """The closest pair of ``geoms`` (e.g. a finger's) and ``others`` (the object's) in ``d``'s
+    kinematics: (signed distance [m], the point on the geom, that geom, the unit normal from it into
+    the other), or (distance, None, -1, None) where none is within 5 cm or they touch exactly."""
+    fromto = np.zeros(6)
+    best, wit, geom = np.inf, None, -1
+    for g1 in geoms:
+        for g2 in others:
+            dist = mujoco.mj_geomDistance(m, d, g1, g2, 0.05, fromto)
+            if dist < best:
+                best, wit, geom = dist, fromto.copy(), g1
+    if wit is None or np.linalg.norm(wit[3:] - wit[:3]) < 1e-9:
+        return best, None, -1, None
+    n = (wit[3:] - wit[:3]) / np.linalg.norm(wit[3:] - wit[:3])
+    return best, wit[:3], geom, n * (1.0 if best > 0 else -1.0)
+
+
 def squeeze_offsets(m: mujoco.MjModel, qpos: np.ndarray, contact_mask: np.ndarray, keypoint_sites: Sequence[str],
                     object_bodies: Sequence[int], depth: float, num_wrist: int = 6,
                     smooth: int = SMOOTH_FRAMES) -> np.ndarray:
@@ -46,22 +63,8 @@ def squeeze_offsets(m: mujoco.MjModel, qpos: np.ndarray, contact_mask: np.ndarra
     act_dof = np.array([m.jnt_dofadr[m.actuator_trnid[a, 0]] for a in range(m.nu)])
     act_qadr = np.array([m.jnt_qposadr[m.actuator_trnid[a, 0]] for a in range(m.nu)])
     d = mujoco.MjData(m)
-    fromto = np.zeros(6)
     jac = np.zeros((3, m.nv))
     mask = np.asarray(contact_mask, bool)
-
-    def closest(k):
-        """(signed distance, witness point on the finger, its geom, unit normal into the object)."""
-        best, wit, geom = np.inf, None, -1
-        for g1 in site_geoms[k]:
-            for g2 in obj_geoms:
-                dist = mujoco.mj_geomDistance(m, d, g1, g2, 0.05, fromto)
-                if dist < best:
-                    best, wit, geom = dist, fromto.copy(), g1
-        if wit is None or np.linalg.norm(wit[3:] - wit[:3]) < 1e-9:  # none near, or touching exactly
-            return best, None, -1, None
-        n = (wit[3:] - wit[:3]) / np.linalg.norm(wit[3:] - wit[:3])
-        return best, wit[:3], geom, n * (1.0 if best > 0 else -1.0)
 
     for i in np.flatnonzero(mask.any(axis=1)):
         for k in np.flatnonzero(mask[i]):
@@ -71,7 +74,7 @@ def squeeze_offsets(m: mujoco.MjModel, qpos: np.ndarray, contact_mask: np.ndarra
                 d.qpos[act_qadr] += dq
                 mujoco.mj_kinematics(m, d)
                 mujoco.mj_comPos(m, d)
-                dist, point, geom, n = closest(k)
+                dist, point, geom, n = closest_point(m, d, site_geoms[k], obj_geoms)
                 if point is None:
                     break
                 # the Jacobian of the finger's witness point (what touches), not of the site
@@ -89,12 +92,13 @@ def squeeze_offsets(m: mujoco.MjModel, qpos: np.ndarray, contact_mask: np.ndarra
 
 
 def object_body_ids(m: mujoco.MjModel) -> list[int]:
-    """The object's bodies: the tree under the scene's last free joint (the robot's wrist is a
-    chain of slide and hinge joints)."""
-    free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
-    if not free:
-        return []
-    root = m.body_rootid[m.jnt_bodyid[free[-1]]]
+    """The object's bodies: the tree under the scene's ``object_free`` joint, as
+    `stages.common.scene_layout.scene_layout` has them (not imported from there: that module loads
+    JAX, which deploy, a user of this one, does not)."""
+    free = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_free")
+    if free < 0:
+        raise ValueError("scene has no 'object_free' joint")
+    root = m.body_rootid[m.jnt_bodyid[free]]
     return [b for b in range(1, m.nbody) if m.body_rootid[b] == root]
 
 
