@@ -63,9 +63,6 @@ class Replay:
         self.obj_bodies = {b for b in range(m.nbody) if m.body_rootid[b] == root}
         collides = lambda g: bool(m.geom_contype[g] or m.geom_conaffinity[g])  # noqa: E731
         self.obj_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in self.obj_bodies and collides(g)]
-        self.sites = [m.site(s).id for s in self.meta["keypoint_sites"]]
-        self.site_geoms = [[g for g in range(m.ngeom) if m.geom_bodyid[g] == m.site_bodyid[s] and collides(g)]
-                           for s in self.sites]
         self.mask = self.arrays["contact_mask"]
         self.tip_geoms = [g for g in range(m.ngeom) if m.geom(g).name.endswith("_tip") and collides(g)
                           and m.geom_bodyid[g] not in self.obj_bodies]
