@@ -74,10 +74,14 @@ def test_layout_and_default_pose(task, hand):
     np.testing.assert_allclose(palm.xpos, R0 @ q[:3], atol=1e-12)
     np.testing.assert_allclose(palm.xmat.reshape(3, 3), R0 @ Rx @ Ry @ Rz, atol=1e-12)
     np.testing.assert_allclose(s.wrist_qpos(palm.xmat.reshape(3, 3), palm.xpos), q[:6], atol=1e-9)
-    if hand == "leap":
-        np.testing.assert_allclose(R0, np.eye(3))
-    # at wrist angles 0 the palm faces the table: human wrist frame x = world +x, z = world -z
-    Rw = R0 @ quat_to_mat(s.cfg.wrist_to_palm_quat).T
+    # the first hinge's axis 45 degrees up from the fingers (away from the tasks' gimbal lock)
+    np.testing.assert_allclose(R0[:, 0], np.array([1.0, 0.0, 1.0]) / np.sqrt(2.0), atol=1e-5)  # the MJCF stores ~7 digits
+    # at palm_down_angles the palm faces the table: human wrist frame x = world +x, z = world -z
+    c, sn = np.cos(s.palm_down_angles), np.sin(s.palm_down_angles)
+    Rx = np.array([[1, 0, 0], [0, c[0], -sn[0]], [0, sn[0], c[0]]])
+    Ry = np.array([[c[1], 0, sn[1]], [0, 1, 0], [-sn[1], 0, c[1]]])
+    Rz = np.array([[c[2], -sn[2], 0], [sn[2], c[2], 0], [0, 0, 1]])
+    Rw = R0 @ Rx @ Ry @ Rz @ quat_to_mat(s.cfg.wrist_to_palm_quat).T
     np.testing.assert_allclose(Rw[:, 0], [1, 0, 0], atol=1e-12)
     np.testing.assert_allclose(Rw[:, 2], [0, 0, -1], atol=1e-12)
     # default: object at rest on the table, nothing touches the hand, hand above

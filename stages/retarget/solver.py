@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from stages.common.rates import REFERENCE_RATE_HZ
 
+from .carry import WristPoseTask, carried, extrapolated, object_pose, toward
 from .mesh import InteractionMesh
 from .model import SceneModel
 from .problem import (
@@ -41,6 +42,10 @@ class RetargetConfig:
     first_smooth_weight: float = 1e-7    # the first frame's pull towards its initial guess (null space only)
     wrist_accel_weight: float = 1.0      # mu of mu ||q_t - 2 q_{t-1} + q_{t-2}||^2 over the wrist's 6 variables
     joint_accel_weight: float = 0.01     # ... over the hand joints [cost/(unit of q)^2]
+    carry_wrist: bool = True             # the wrist's acceleration term in the object's frame (carry.py): a
+                                         # held object carries the wrist instead of the term holding it back
+    wrist_joint_accel_weight: float = 0.0  # ... with this much of it on the wrist's joints as they are: at
+                                         # the spin's gimbal lock the pose leaves two hinges' sum free
     object_weight: float = 1.0           # Laplacian weight of the object keypoint vertices
     topology_window: int = 13            # mesh edge weights = Delaunay adjacency averaged over this many
                                          # frames (mesh.smoothed_adjacency: no zigzag where an edge flickers)
@@ -293,13 +298,16 @@ class InteractionMeshRetargeter:
                     q_prev: np.ndarray | None, max_iter: int, contact_groups: list | None = None,
                     contact_scale: np.ndarray | None = None, mesh_weights: np.ndarray | None = None,
                     contact_targets: np.ndarray | None = None, contact_caps: np.ndarray | None = None,
-                    depth: DepthTask | None = None, q_prev2: np.ndarray | None = None) -> FrameResult:
+                    depth: DepthTask | None = None, q_prev2: np.ndarray | None = None,
+                    wrist_target: tuple | None = None) -> FrameResult:
         """``contact_groups``: per keypoint its robot hand-geom indices when the keypoint is in
         contact this frame, else None (no contact term when None or all None); ``contact_scale``
         (K,) multiplies each keypoint's contact weight; ``contact_targets`` (K,) the distance asked of
         each (None: ``cfg.contact_target``; the onset ramp) and ``contact_caps`` (K,) the distance
         beyond which each term is flat (None: ``cfg.contact_margin``); ``mesh_weights`` (N, N) the mesh's edge
-        weights (None: this frame's Delaunay graph); ``depth`` the fingertip depth term (None: none)."""
+        weights (None: this frame's Delaunay graph); ``depth`` the fingertip depth term (None: none);
+        ``wrist_target`` a wrist link pose (R, p) that the acceleration term asks of the wrist in
+        place of the constant-velocity joints (carry.py: constant velocity in the object's frame)."""
         cfg, model = self.cfg, self.model
         t_start = time.perf_counter()
         t0 = time.perf_counter()
@@ -309,7 +317,13 @@ class InteractionMeshRetargeter:
         lap = LaplacianTask(mesh, w)
         tasks = [lap, SmoothnessTask(q_init, cfg.first_smooth_weight) if q_prev is None
                  else SmoothnessTask(q_prev, cfg.smooth_weight)]
-        if q_prev is not None and q_prev2 is not None and (cfg.wrist_accel_weight > 0 or cfg.joint_accel_weight > 0):
+        if wrist_target is not None:
+            mu = np.full(len(q_prev), cfg.joint_accel_weight)
+            mu[:6] = cfg.wrist_joint_accel_weight
+            tasks.append(SmoothnessTask(2.0 * q_prev - q_prev2, mu))
+            if cfg.wrist_accel_weight > 0:
+                tasks.append(WristPoseTask(wrist_target, np.full(6, cfg.wrist_accel_weight), len(q_prev), model.wrist_mount))
+        elif q_prev is not None and q_prev2 is not None and (cfg.wrist_accel_weight > 0 or cfg.joint_accel_weight > 0):
             mu = np.full(len(q_prev), cfg.joint_accel_weight)
             mu[:6] = cfg.wrist_accel_weight
             tasks.append(SmoothnessTask(2.0 * q_prev - q_prev2, mu))
@@ -510,8 +524,20 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
             r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_init, None, cfg.first_iterations,
                                    term, scale_k[t], mesh_weights[t], targets, caps, depth)
         else:
-            r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_prev, q_prev, cfg.iterations,
-                                   term, scale_k[t], mesh_weights[t], targets, caps, depth, q_prev2)
+            wrist_to, q_init = None, q_prev
+            if cfg.carry_wrist:
+                # (carry.py) the solve starts from the wrist carried along by the object's motion (the
+                # SQP stops once a step gains little, so where it starts is where a held object's turn
+                # leaves the wrist), and the acceleration term asks for the wrist's last step again,
+                # in the object's frame
+                obj = [object_pose(object_qpos[i]) for i in (t, t - 1, max(t - 2, 0))]
+                q_init = q_prev.copy()
+                q_init[:6] = toward(q_prev[:6], carried(q_prev[:6], obj[1], obj[0], model.wrist_mount), model.wrist_mount)
+                if q_prev2 is not None:
+                    wrist_to = extrapolated(q_prev[:6], q_prev2[:6], obj[1], obj[2], obj[0], model.wrist_mount)
+            r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_init, q_prev, cfg.iterations,
+                                   term, scale_k[t], mesh_weights[t], targets, caps, depth, q_prev2,
+                                   wrist_to)
         out.append(r)
         q_prev2, q_prev = q_prev, r.q
         model.forward(r.q)

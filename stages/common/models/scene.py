@@ -8,9 +8,11 @@ Layout (fixed, see the common conventions):
 - world: table (collision plane ``table`` at z = 0 with a visual box ``table_visual`` below it);
 - wrist chain world -> ``wrist_link_tx`` -> ... -> ``wrist_link_rz`` bodies with slide joints
   wrist_tx/ty/tz then hinges wrist_rx/ry/rz; the base ``wrist_link_tx`` sits at the world origin
-  rotated by R0 = ``Scene.wrist_mount`` (identity for LEAP) and the palm body is attached to the
-  last link, so palm position = R0 t and rotation = R0 Rx Ry Rz (``Scene.palm_pose`` /
-  ``Scene.wrist_qpos``); wrist angles 0 = palm facing the table, fingers along world +x;
+  rotated by R0 = ``Scene.wrist_mount`` and the palm body is attached to the last link, so palm
+  position = R0 t and rotation = R0 Rx Ry Rz (``Scene.palm_pose`` / ``Scene.wrist_qpos``); R0 puts
+  the first hinge's axis 45 degrees up from the fingers' direction, away from every orientation the
+  tasks pass through, and the palm faces the table with the fingers along world +x at the wrist
+  angles ``Scene.palm_down_angles``;
 - the hand's joints in hand.yaml order (names as in hand.yaml: the hand is attached without prefix);
 - the object: free joint ``object_free`` then, for a hinged object (the scissors), hinge ``object_hinge``;
 - qpos = [wrist 6, hand J, object 7 (pos, quat wxyz), hinge (0/1)]; qvel = [6, J, 6, (0/1)];
@@ -34,6 +36,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from stages.common.errors import InputError, one_line
 from stages.common.models.hand_config import HandConfig, load_hand_config
@@ -266,10 +269,11 @@ class Scene:
     # ---- configurations ----
     def default_qpos(self) -> np.ndarray:
         """Object lying on the table (body z up) at the origin, hand in its default pose above it,
-        palm facing the table with the fingers along world +x (wrist angles 0, see
-        ``wrist_mount``), lowest hand geom DEFAULT_WRIST_CLEARANCE above the table."""
+        palm facing the table with the fingers along world +x (wrist angles
+        ``palm_down_angles``), lowest hand geom DEFAULT_WRIST_CLEARANCE above the table."""
         m = self.model
         q = np.zeros(self.nq)
+        q[3:6] = self.palm_down_angles
         q[self.qpos_hand] = self.cfg.default_pose
         pos, quat = self.obj.default_pose()
         q[self.qpos_object] = np.r_[pos, quat]
@@ -283,11 +287,22 @@ class Scene:
     @cached_property
     def wrist_mount(self) -> np.ndarray:
         """R0 (3, 3): orientation of the wrist chain's base (body ``wrist_link_tx``, at the world
-        origin). The palm pose is p = R0 t, R = R0 Rx(rx) Ry(ry) Rz(rz) for wrist qpos
-        (t, r); R0 puts the hand config's human wrist frame (x to the middle MCP, z out of the
-        palm) at world x = +x, z = -z when r = 0: palm facing the table, fingers along +x, far
-        from the chain's gimbal lock. Identity for LEAP."""
-        return palm_down_mount(self.cfg)
+        origin). The palm pose is p = R0 t, R = R0 Rx(rx) Ry(ry) Rz(rz) for wrist qpos (t, r).
+        The chain is singular (gimbal lock) where the last hinge's axis lines up with the first's,
+        and R0 puts the first one 45 degrees up from the fingers' direction (`FIRST_HINGE_AXIS`):
+        with it along the fingers, the screwdriver's spin with the palm turned sideways swept the
+        last axis through it twice a turn, and the retargeted wrist slid the tool 16 mm in the hand
+        there (README "The reference's wrist lagged the turn"). Read from the compiled model,
+        whose MJCF stores the base's quaternion to about 7 digits: the rotation the physics uses."""
+        from stages.common.geometry import quat_to_mat
+
+        return quat_to_mat(np.asarray(self.model.body(wrist_link(WRIST_JOINTS[0])).quat, np.float64))
+
+    @cached_property
+    def palm_down_angles(self) -> np.ndarray:
+        """(3,) wrist hinge angles [rad] at which the palm faces the table with the fingers along
+        world +x (the hand config's human wrist frame x = world +x, z = world -z)."""
+        return Rotation.from_matrix(self.wrist_mount.T @ palm_down_mount(self.cfg)).as_euler("XYZ")
 
     def palm_pose(self, wrist_qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World palm (position, rotation matrix) from the 6 wrist joints."""
@@ -417,11 +432,30 @@ def _absolute_assets(spec: mujoco.MjSpec) -> None:
 
 
 def palm_down_mount(cfg: HandConfig) -> np.ndarray:
-    """Rotation R0 of the wrist chain's base: see ``Scene.wrist_mount``."""
+    """The palm body's rotation when the palm faces the table with the fingers along world +x."""
     from stages.common.geometry import quat_to_mat
 
     R = np.diag([1.0, -1.0, -1.0]) @ quat_to_mat(cfg.wrist_to_palm_quat)
     return np.where(np.abs(R) < 1e-12, 0.0, R)
+
+
+# [world] the wrist chain's first hinge axis: 45 degrees up from the fingers' direction (+x). The
+# tasks' palm normals (the last hinge's axis) stay 42 degrees or more from it on all four
+# references, against 0 for an axis along the fingers (LEAP's screwdriver spin) or across the palm
+FIRST_HINGE_AXIS = np.array([1.0, 0.0, 1.0]) / np.sqrt(2.0)
+
+
+def wrist_mount(cfg: HandConfig) -> np.ndarray:
+    """Rotation R0 of the wrist chain's base (``Scene.wrist_mount``): the palm-down rotation turned
+    by the least rotation that takes its first axis to FIRST_HINGE_AXIS."""
+    P = palm_down_mount(cfg)
+    u, v = P[:, 0], FIRST_HINGE_AXIS
+    axis = np.cross(u, v)
+    angle = np.arctan2(np.linalg.norm(axis), float(u @ v))
+    turn = Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix() if angle > 1e-12 else np.eye(3)
+    return turn @ P
+
+
 
 
 def _wrist(spec: mujoco.MjSpec, R0: np.ndarray):
@@ -496,7 +530,7 @@ def build_scene(task: str, hand: str | Path | HandConfig, visual: bool = True) -
                 pos=[0, 0, -TABLE_HALF_EXTENTS[2]], contype=0, conaffinity=0, group=1, rgba=[0.55, 0.45, 0.35, 1])
     wb.add_light(name="top", pos=[0, 0, 1.5], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
 
-    mount = _wrist(spec, palm_down_mount(cfg))
+    mount = _wrist(spec, wrist_mount(cfg))
     child = hand_spec(cfg)
     _absolute_assets(child)
     if not visual:
