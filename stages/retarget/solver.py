@@ -533,6 +533,8 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
                 obj = [object_pose(object_qpos[i]) for i in (t, t - 1, max(t - 2, 0))]
                 q_init = q_prev.copy()
                 q_init[:6] = toward(q_prev[:6], carried(q_prev[:6], obj[1], obj[0], model.wrist_mount), model.wrist_mount)
+                step = solver.vmax * solver.dt   # within the velocity bounds (an object that jumps is not followed)
+                q_init = np.clip(q_init, q_prev - step, q_prev + step)
                 if q_prev2 is not None:
                     wrist_to = extrapolated(q_prev[:6], q_prev2[:6], obj[1], obj[2], obj[0], model.wrist_mount)
             r = solver.solve_frame(object_keypoints[t], human_keypoints[t], q_init, q_prev, cfg.iterations,
