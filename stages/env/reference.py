@@ -205,7 +205,8 @@ def default_pose(m: mujoco.MjModel, layout: SceneLayout, clearance: float = 0.08
     low = min(d.geom_xpos[g][2] - m.geom_rbound[g] for g in rob)
     top = max(d.geom_xpos[g][2] + m.geom_rbound[g] for g in obj) if obj else 0.0
     q = m.qpos0.copy()
-    q[2] += top + clearance - low  # wrist_tz
+    # raised along world z, in the slides' frame (the chain's base is rotated: Scene.wrist_mount)
+    q[:3] += np.asarray(layout.chain.R0).T @ np.array([0.0, 0.0, top + clearance - low])
     return q
 
 

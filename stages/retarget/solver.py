@@ -189,11 +189,12 @@ def lift_out_of_penetration(model: SceneModel, q: np.ndarray, step: float = 0.00
                             tol: float = 0.0) -> np.ndarray:
     q = q.copy()
     lifted = 0.0
+    up = model.wrist_mount.T @ np.array([0.0, 0.0, step])  # world +z in the slides' (mount) frame
     while lifted <= max_lift:
         model.forward(q)
         if model.contacts(margin=1e-3, jacobians=False).max_penetration <= tol:
             break
-        q[2] += step
+        q[:3] += up
         lifted += step
     return q
 
