@@ -175,8 +175,11 @@ def test_each_termination_fires(env, wrapped, state0):
     # early termination penalty (-10) in the reward, done set
     assert np.all(np.asarray(s.done) == 1.0) and np.all(np.asarray(s.reward) < -5.0)
 
+    # the wrist slides move along the chain's base axes (Scene.wrist_mount turns them): world z in them
+    up = np.asarray(env.layout.chain.R0).T @ np.array([0.0, 0.0, 1.0])
+
     def far_and_nan(q, v):
-        q[0, 2] += 0.9  # env 0: wrist 0.9 m up: hand > 0.5 m from the object
+        q[0, :3] += 0.9 * up  # env 0: wrist 0.9 m up: hand > 0.5 m from the object
         v[1, 0] = np.nan  # env 1: NaN velocity
         return q, v
 
@@ -191,12 +194,12 @@ def test_each_termination_fires(env, wrapped, state0):
     low = float(np.min(np.asarray(d0.geom_xpos)[0, tips, 2] - env.mj_model.geom_size[tips, 0]))
 
     def press(q, v):
-        q[0, 2] -= low + 0.015  # env 0: the lowest fingertip 1.5 cm into the table, moving down
-        v[0, 2] = -0.5
+        q[0, :3] -= (low + 0.015) * up  # env 0: the lowest fingertip 1.5 cm into the table, moving down
+        v[0, :3] = -0.5 * up
         return q, v
 
     act = np.zeros((BATCH, env.action_size), np.float32)
-    act[0, 2] = -2.0
+    act[0, :3] = -2.0 * up
     s = case(press, jnp.asarray(act))
     assert float(s.metrics["fingertip_table_force"][0]) > 10.0, s.metrics["fingertip_table_force"]
     assert float(s.metrics["term/fingertip_force"][0]) == 1.0

@@ -128,7 +128,8 @@ def run_policy(policy: str | Path, reference: str | Path, scene: str | Path, out
     s = policy_setup(policy, reference, scene)
     robot = make_robot(s, backend, gaps, seed, realtime,
                        hardware={**(hardware or {}), "dry_run": dry_run})
-    safety = make_safety(s, stale_after=stale_after)
+    arm = (hardware or {}).get("arm", "none") not in (None, "none")
+    safety = make_safety(s, stale_after=stale_after, max_step=default_max_step(s.m.nu, s.period, arm))
     prov = provenance("deploy", {"command": "run", "backend": backend, "steps": steps, "dry_run": dry_run,
                                  "realtime": realtime}, [policy, reference, scene], seed)
     log = LogWriter(out, prov, _meta(s, "run", backend, robot, safety, dry_run, policy=str(policy),

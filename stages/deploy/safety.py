@@ -20,9 +20,24 @@ import numpy as np
 TRACK, HOLD, SAFE = "track", "hold", "safe"
 
 
-def default_max_step(nu: int, period: float) -> np.ndarray:
-    """Rate limits per control step: wrist 0.25 m/s and 1.5 rad/s, fingers 4 rad/s."""
-    return np.concatenate([np.full(3, 0.25 * period), np.full(3, 1.5 * period), np.full(nu - 6, 4.0 * period)])
+# [m/s, rad/s] the most a tick may change a target by: the retargeter's velocity bounds on the
+# wrist's hinges and the fingers (`RetargetConfig.v_angular`, `v_joint`: the fastest a reference
+# asks), the wrist's slides at the UR5e's 1 m/s tool speed limit; the fingers' 10 rad/s is under
+# the LEAP servos' no-load speed (XC330-M288-T, 103 rpm = 10.8 rad/s). Before, 0.25 m/s, 1.5 and
+# 4 rad/s clamped the screwdriver's spin (its palm turns at up to 4.3 rad/s, a hinge at 6.1) and
+# the grip's squeeze, and the trained policy that succeeds in plain MuJoCo failed under them
+# (README "Sim-to-sim transfer").
+WRIST_SPEED, WRIST_TURN, FINGER_SPEED = 1.0, 8.0, 10.0
+# with an arm carrying the hand the wrist keeps to 0.25 m/s and 1.5 rad/s, within what the UR5e's
+# differential IK follows in a tick at its 180 deg/s joints (tests/test_deploy_hardware.py)
+ARM_WRIST_SPEED, ARM_WRIST_TURN = 0.25, 1.5
+
+
+def default_max_step(nu: int, period: float, arm: bool = False) -> np.ndarray:
+    """Rate limits per control step: wrist WRIST_SPEED and WRIST_TURN (ARM_WRIST_* with an arm),
+    fingers FINGER_SPEED."""
+    v, w = (ARM_WRIST_SPEED, ARM_WRIST_TURN) if arm else (WRIST_SPEED, WRIST_TURN)
+    return np.concatenate([np.full(3, v * period), np.full(3, w * period), np.full(nu - 6, FINGER_SPEED * period)])
 
 
 @dataclass

@@ -1,0 +1,53 @@
+"""A policy through deploy's sim backend (plain MuJoCo, C, float64) with no gap, each element of
+the Makefile's hidden sim-to-sim gap alone, and the whole gap: how far the policy transfers out
+of MJX and what breaks it.
+
+    python benchmarks/sim2sim_gaps.py checkpoints/screwdriver-leap/policy.npz runs/screwdriver-leap [--seeds 2]
+
+Writes ``benchmarks/results/sim2sim_gaps_<pair>.json`` (per gap: successes over the seeds, ticks
+whose targets the safety layer clamped).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import tempfile
+from pathlib import Path
+
+from results_files import write_json
+
+from stages.deploy.deploy import run_policy
+from stages.deploy.sim import SimGaps
+
+RESULTS = Path(__file__).resolve().parent / "results"
+# the Makefile's GAP (--delay 2 --kp-scale 0.8 --kd-scale 0.8 --friction-scale 0.7), whole and by element
+GAPS = {"none": {}, "delay 1": {"delay": 1}, "delay 2": {"delay": 2}, "gains x0.8": {"kp": 0.8, "kd": 0.8},
+        "friction x0.7": {"friction": 0.7}, "the whole gap": {"delay": 2, "kp": 0.8, "kd": 0.8, "friction": 0.7}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("policy", type=Path)
+    ap.add_argument("run", type=Path, help="runs/<pair> with reference.npz and scene.xml")
+    ap.add_argument("--seeds", type=int, default=2)
+    args = ap.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, gap in GAPS.items():
+            wins, clamped = 0, []
+            for seed in range(args.seeds):
+                _, s = run_policy(args.policy, args.run / "reference.npz", args.run / "scene.xml",
+                                  Path(tmp) / f"{seed}.mcap", gaps=SimGaps(**gap), seed=seed, force=True)
+                wins += bool(s["success"])
+                clamped.append(int(s["clamped_ticks"]))
+            rows.append({"gap": name, "sim_gaps": gap, "successes": wins, "episodes": args.seeds, "clamped_ticks": clamped})
+            print(f"{name:14s} success {wins}/{args.seeds}  clamped ticks {clamped}", flush=True)
+    out = RESULTS / f"sim2sim_gaps_{args.run.name.replace('-', '_')}.json"
+    write_json(out, {"benchmark": "a policy in deploy's sim backend under the sim-to-sim gap's elements",
+                     "policy": str(args.policy), "pair": args.run.name, "machine": platform.machine(), "results": rows})
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
