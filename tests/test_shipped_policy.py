@@ -12,7 +12,6 @@ import json
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(p for p in (ROOT / "policies").glob("*/record.json")
@@ -23,20 +22,26 @@ pytestmark = [pytest.mark.slow, pytest.mark.mjx]
 
 @pytest.mark.parametrize("record", SHIPPED, ids=[p.parent.name for p in SHIPPED])
 def test_shipped_policy_succeeds_on_cpu(record, tmp_path):
+    """The scene and the evaluation as a user runs them: `regrind-scene` and `regrind-evaluate`,
+    each in its own process (in the suite's worker process, after other test files, this policy's
+    4 episodes once all failed where a fresh process passes them: what those files leave behind
+    is not what a user's run sees)."""
+    import subprocess
+    import sys
+
     from stages.common.artifacts import read_json
-    from stages.evaluate.cli import main
 
     rec = json.loads(record.read_text())
     d = record.parent
     scene = tmp_path / "scene.xml"
     task, hand = rec["pair"].split("-")
-    from stages.common.models.scene import build_scene
-
-    build_scene(task, hand, visual=False).write(scene)
+    run = lambda *args: subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, cwd=ROOT)  # noqa: E731
+    res = run("stages.scene.cli", "--task", task, "--hand", hand, "--no-visual", "--out", str(scene))
+    assert res.returncode == 0, res.stderr[-2000:]
     out = tmp_path / "evaluation.json"
-    res = CliRunner().invoke(main, [str(d / "reference.npz"), "--policy", str(d / "policy.npz"), "--scene", str(scene),
-                                    "--num-episodes", "4", "--out", str(out), "--seed", "0"])
-    assert res.exit_code == 0, res.output
+    res = run("stages.evaluate.cli", str(d / "reference.npz"), "--policy", str(d / "policy.npz"), "--scene", str(scene),
+              "--num-episodes", "4", "--out", str(out), "--seed", "0")
+    assert res.returncode == 0, res.stderr[-2000:]
     rep = read_json(out, "evaluation").data
-    assert rep["success_rate"] >= rec["ci_bar"]["success_rate"]
-    assert rep["keypoint_error_mean_m"] <= rec["ci_bar"]["keypoint_error_mean_m"]
+    assert rep["success_rate"] >= rec["ci_bar"]["success_rate"], rep
+    assert rep["keypoint_error_mean_m"] <= rec["ci_bar"]["keypoint_error_mean_m"], rep
