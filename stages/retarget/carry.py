@@ -22,13 +22,15 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from stages.common.geometry import quat_to_mat
+from stages.common.models.scene import chain_pose
 
 Pose = tuple[np.ndarray, np.ndarray]
 
 
 def wrist_link_pose(qw: np.ndarray, mount: np.ndarray) -> Pose:
-    """World pose of the wrist chain's last link at the 6 wrist variables."""
-    return mount @ Rotation.from_euler("XYZ", qw[3:6]).as_matrix(), mount @ np.asarray(qw[:3], float)
+    """World pose (R, p) of the wrist chain's last link at the 6 wrist variables."""
+    p, R = chain_pose(qw, mount)
+    return R, p
 
 
 def hinge_axes(qw: np.ndarray, mount: np.ndarray) -> np.ndarray:

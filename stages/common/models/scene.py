@@ -306,11 +306,7 @@ class Scene:
 
     def palm_pose(self, wrist_qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World palm (position, rotation matrix) from the 6 wrist joints."""
-        from scipy.spatial.transform import Rotation
-
-        w = np.asarray(wrist_qpos, dtype=np.float64)
-        R0 = self.wrist_mount
-        return R0 @ w[:3], R0 @ Rotation.from_euler("XYZ", w[3:6]).as_matrix()
+        return chain_pose(wrist_qpos, self.wrist_mount)
 
     def wrist_qpos(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The 6 wrist joints putting the palm at rotation R (3, 3), position p (3,)."""
@@ -429,6 +425,13 @@ def _absolute_assets(spec: mujoco.MjSpec) -> None:
     for t in spec.textures:
         if t.file and not os.path.isabs(t.file):
             t.file = str((Path(spec.texturedir or ".") / t.file).resolve())
+
+
+def chain_pose(wrist_qpos: np.ndarray, mount: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World (position, rotation matrix) of the wrist chain's last link, the palm's mount, from the
+    6 wrist joints on a base rotated by ``mount``: (R0 t, R0 Rx Ry Rz)."""
+    w = np.asarray(wrist_qpos, dtype=np.float64)
+    return mount @ w[:3], mount @ Rotation.from_euler("XYZ", w[3:6]).as_matrix()
 
 
 def palm_down_mount(cfg: HandConfig) -> np.ndarray:
