@@ -36,9 +36,9 @@ def make_hardware_robot(s, backend: str, hw: dict[str, Any]):
 
 def wrist_mount(m) -> np.ndarray:
     """R0: the rotation of the wrist chain's base (body ``wrist_link_tx``) in the scene."""
-    from stages.common.geometry import quat_to_mat
+    from stages.common.models.scene import mount_of
 
-    return quat_to_mat(np.asarray(m.body("wrist_link_tx").quat, np.float64))
+    return mount_of(m)
 
 
 def make_arm(s, arm: str, hw: dict[str, Any], clock: WallClock):

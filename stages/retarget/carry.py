@@ -4,13 +4,13 @@ The smoothness and acceleration terms pull each frame's wrist towards the previo
 world coordinates that is a low-pass filter on the wrist: while the hand holds a tool that turns,
 the filtered wrist lags the turn and then overshoots it, and with fingertips kept at their gaps on
 a round handle the lag shows up as the tool sliding along its axis in the hand (the LEAP
-screwdriver's reference slid 50 mm in the palm during the turn upright, which no grip follows:
+screwdriver's reference slid 39 mm in the palm during the turn upright, which no grip follows:
 README "The reference's wrist lagged the turn"). Measured in the frame of the object the same terms
 ask the hand to keep moving as it moved relative to the object: a held object carries the wrist
 with it, and where the object rests (before the pickup) nothing changes.
 
 The wrist is the scene's chain of three slides and three hinges (x, then the rotated y, then the
-twice-rotated z) on a base rotated by the mount R0 (`Scene.wrist_mount`, identity for LEAP), with
+twice-rotated z) on a base rotated by the mount R0 (`Scene.wrist_mount`: the first hinge 45 degrees up from the fingers), with
 no offsets between the links, so the last link's world pose is (R0 Rx(a) Ry(b) Rz(c), R0 t):
 scipy's intrinsic "XYZ" Euler angles. Poses are (R (3, 3), p (3,)) pairs; wrist variables are
 (tx, ty, tz, rx, ry, rz) [m, rad].

@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from stages.common.errors import InputError
-from stages.common.geometry import quat_to_mat
+from stages.common.models.scene import mount_of
 
 WRIST_JOINTS = ("wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz")
 OBJECT_FREE = "object_free"
@@ -159,9 +159,7 @@ class SceneModel:
         hj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, OBJECT_HINGE)
         self.hinge_qadr = int(m.jnt_qposadr[hj]) if hj >= 0 else None
 
-        # the wrist chain's base rotation (Scene.wrist_mount): the first link's, whose parent is the world
-        base = quat_to_mat(np.asarray(m.body_quat[int(m.jnt_bodyid[jids[0]])], float))
-        self.wrist_mount = np.where(np.abs(base) < 1e-12, 0.0, base)
+        self.wrist_mount = mount_of(m)  # the wrist chain's base rotation (Scene.wrist_mount)
         self.palm = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, hand.palm_body)
         if self.palm < 0:
             raise InputError(None, "palm_body", f"body {hand.palm_body!r} not in the scene model")

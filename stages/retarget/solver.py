@@ -44,8 +44,6 @@ class RetargetConfig:
     joint_accel_weight: float = 0.01     # ... over the hand joints [cost/(unit of q)^2]
     carry_wrist: bool = True             # the wrist's acceleration term in the object's frame (carry.py): a
                                          # held object carries the wrist instead of the term holding it back
-    wrist_joint_accel_weight: float = 0.0  # ... with this much of it on the wrist's joints as they are: at
-                                         # the spin's gimbal lock the pose leaves two hinges' sum free
     object_weight: float = 1.0           # Laplacian weight of the object keypoint vertices
     topology_window: int = 13            # mesh edge weights = Delaunay adjacency averaged over this many
                                          # frames (mesh.smoothed_adjacency: no zigzag where an edge flickers)
@@ -320,7 +318,7 @@ class InteractionMeshRetargeter:
                  else SmoothnessTask(q_prev, cfg.smooth_weight)]
         if wrist_target is not None:
             mu = np.full(len(q_prev), cfg.joint_accel_weight)
-            mu[:6] = cfg.wrist_joint_accel_weight
+            mu[:6] = 0.0  # the wrist's is the pose task's (on its joints too, 0.02-0.1 of it slid the tool 21-45 mm at the spin)
             tasks.append(SmoothnessTask(2.0 * q_prev - q_prev2, mu))
             if cfg.wrist_accel_weight > 0:
                 tasks.append(WristPoseTask(wrist_target, np.full(6, cfg.wrist_accel_weight), len(q_prev), model.wrist_mount))

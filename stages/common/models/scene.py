@@ -294,9 +294,7 @@ class Scene:
         last axis through it twice a turn, and the retargeted wrist slid the tool 16 mm in the hand
         there (README "The reference's wrist lagged the turn"). Read from the compiled model,
         whose MJCF stores the base's quaternion to about 7 digits: the rotation the physics uses."""
-        from stages.common.geometry import quat_to_mat
-
-        return quat_to_mat(np.asarray(self.model.body(wrist_link(WRIST_JOINTS[0])).quat, np.float64))
+        return mount_of(self.model)
 
     @cached_property
     def palm_down_angles(self) -> np.ndarray:
@@ -425,6 +423,14 @@ def _absolute_assets(spec: mujoco.MjSpec) -> None:
     for t in spec.textures:
         if t.file and not os.path.isabs(t.file):
             t.file = str((Path(spec.texturedir or ".") / t.file).resolve())
+
+
+def mount_of(m: mujoco.MjModel) -> np.ndarray:
+    """R0 of a compiled scene: the rotation of the wrist chain's base body (``wrist_link_tx``,
+    whose parent is the world)."""
+    from stages.common.geometry import quat_to_mat
+
+    return quat_to_mat(np.asarray(m.body(wrist_link(WRIST_JOINTS[0])).quat, np.float64))
 
 
 def chain_pose(wrist_qpos: np.ndarray, mount: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
