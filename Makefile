@@ -153,7 +153,7 @@ sim2sim: $(POLICY) $(RUN)/reference.npz $(RUN)/scene.xml
 	$(BIN)/regrind-deploy replay $(RUN)/reference.npz --out $(S2S)/replay.mcap --force --no-realtime $(GAP)
 	$(BIN)/regrind-sysid fit $(S2S)/replay.mcap --scene $(RUN)/scene.xml --out $(S2S)/sysid.json --force
 	$(BIN)/regrind-sysid apply $(S2S)/sysid.json --scene $(RUN)/scene.xml --out $(S2S)/scene_sysid.xml --overrides $(S2S)/sysid_env.yaml --force
-	$(BIN)/regrind-train $(RUN)/reference.npz --scene $(S2S)/scene_sysid.xml --env-config $(S2S)/sysid_env.yaml --resume $(POLICY) --out $(S2S)/policy --seed $(SEED) --force $(TRAIN_OPTS)
+	$(BIN)/regrind-train $(RUN)/reference.npz --scene $(S2S)/scene_sysid.xml $(foreach f,$(wildcard stages/env/configs/$(TASK)-$(HAND).yaml) $(S2S)/sysid_env.yaml,--env-config $(f)) --resume $(POLICY) --out $(S2S)/policy --seed $(SEED) --force $(TRAIN_OPTS)
 	$(BIN)/regrind-deploy run $(S2S)/policy/policy.npz --reference $(RUN)/reference.npz --scene $(RUN)/scene.xml --out $(S2S)/after.mcap --force --no-realtime $(GAP)
 	$(BIN)/python -c "import sys; from stages.common.artifacts import read_mcap; [print(p, read_mcap(p).meta['summary']) for p in sys.argv[1:]]" $(S2S)/before.mcap $(S2S)/after.mcap
 

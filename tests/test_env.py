@@ -457,6 +457,23 @@ def test_config_overrides(tmp_path):
         load_config("screwdriver", "leap", tmp_path / "missing.yaml")
 
 
+def test_config_overrides_in_order(tmp_path):
+    """A fine-tune's files: the recipe, then sysid's overrides, which must not drop the recipe."""
+    from stages.env.config import CONFIG_DIR, default_config
+
+    sysid = tmp_path / "sysid_env.yaml"
+    sysid.write_text("obs:\n  max_lag: 1\naction:\n  alpha_finger: 0.1\n")
+    recipe = CONFIG_DIR / "screwdriver-leap.yaml"
+    both = load_config("screwdriver", "leap", [recipe, sysid])
+    assert both.obs.max_lag == 1 and both.action.alpha_finger == 0.1
+    assert both.action.squeeze == 0.003 and both.support.enabled  # the recipe's, kept
+    alone = load_config("screwdriver", "leap", sysid)  # one file replaces the recipe, as before
+    assert alone.action.squeeze == default_config("screwdriver", "leap").action.squeeze == 0.0
+    later = tmp_path / "later.yaml"
+    later.write_text("obs:\n  max_lag: 2\n")
+    assert load_config("screwdriver", "leap", [recipe, sysid, later]).obs.max_lag == 2  # the last file wins
+
+
 def test_per_dof_alpha(env):
     from stages.env.tracking import TrackingEnv
 

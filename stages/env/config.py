@@ -7,6 +7,7 @@ Units: SI; angles in rad; curriculum thresholds in env steps (control steps per 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -116,10 +117,18 @@ def default_config(task: str, hand: str | Path) -> ConfigDict:
     return c
 
 
-def load_config(task: str, hand: str | Path, path: str | Path | None = None) -> ConfigDict:
-    """Default config with YAML overrides from ``path`` or ``configs/<task>-<hand name>.yaml`` if present."""
+def load_config(task: str, hand: str | Path,
+                path: str | Path | Sequence[str | Path] | None = None) -> ConfigDict:
+    """Default config with YAML overrides from ``path`` or ``configs/<task>-<hand name>.yaml`` if present.
+
+    ``path`` may be several files, applied in order: a fine-tune passes the pair's recipe and then
+    sysid's overrides (``regrind-sysid apply --overrides``), which hold only what was identified."""
     c = default_config(task, hand)
-    return with_yaml_overrides(c, path, CONFIG_DIR / f"{c.task}-{c.hand}.yaml")
+    default_path = CONFIG_DIR / f"{c.task}-{c.hand}.yaml"
+    paths = [path] if path is None or isinstance(path, (str, Path)) else list(path)
+    for p in paths or [None]:
+        c = with_yaml_overrides(c, p, default_path)
+    return c
 
 
 if __name__ == "__main__":  # python -m stages.env.config TASK HAND [OVERRIDES.yaml]: the resolved config

@@ -105,6 +105,7 @@ def apply_to_scene(sysid: str | Path, scene: str | Path, out: str | Path, overri
 
             with atomic_path(overrides, force=force) as tmp:
                 tmp.write_text(f"# from {sysid}: identified delay {dyn.delay} control steps\n"
+                               "# (only what was identified: regrind-train --env-config <recipe> --env-config this)\n"
                                + yaml.safe_dump(env_overrides(dyn.delay), sort_keys=True))
     return Path(out)
 

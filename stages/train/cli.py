@@ -17,8 +17,9 @@ from stages.common.errors import InputError
               help="output folder: policy.npz, metrics.jsonl, training.png")
 @click.option("--scene", type=click.Path(path_type=Path), default=None,
               help="scene MJCF (default: scene.xml beside the reference, else built from task/hand)")
-@click.option("--env-config", type=click.Path(path_type=Path), default=None,
-              help="YAML overrides of the env config (default: stages/env/configs/<task>-<hand>.yaml if present)")
+@click.option("--env-config", type=click.Path(path_type=Path), multiple=True,
+              help="YAML overrides of the env config (default: stages/env/configs/<task>-<hand>.yaml if present); "
+                   "given again, applied in order (the recipe, then sysid's overrides)")
 @click.option("--ppo-config", type=click.Path(path_type=Path), default=None,
               help="YAML overrides of the PPO config (default: stages/train/configs/<task>-<hand>.yaml if present)")
 @click.option("--num-timesteps", type=int, default=None, help="transitions to train on, summed over envs")
@@ -41,7 +42,7 @@ from stages.common.errors import InputError
 @seed_option
 @force_option
 @run_cli
-def main(reference: Path, out: Path, scene: Path | None, env_config: Path | None, ppo_config: Path | None,
+def main(reference: Path, out: Path, scene: Path | None, env_config: tuple[Path, ...], ppo_config: Path | None,
          num_timesteps: int | None, num_envs: int | None, num_evals: int | None, max_walltime: float | None,
          resume: Path | None, chain: bool, devices: int | None, coordinator: str | None, num_processes: int | None,
          process_id: int | None, seed: int, force: bool):
@@ -72,7 +73,7 @@ def main(reference: Path, out: Path, scene: Path | None, env_config: Path | None
     meta, scene = checked_reference(reference, scene)
     task, hand = meta["task"], meta["hand"]
     hand_src = meta_hand(meta)  # the name, or the hand.yaml of a hand given by path
-    env_cfg = load_config(task, hand_src, env_config)
+    env_cfg = load_config(task, hand_src, env_config or None)
     ppo_cfg = load_ppo_config(task, hand_src, ppo_config)
     for key, val in (("num_timesteps", num_timesteps), ("num_envs", num_envs), ("num_evals", num_evals)):
         if val is not None:
