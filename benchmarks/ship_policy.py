@@ -26,15 +26,27 @@ sys.path.insert(0, str(ROOT))
 
 MAX_BUNDLE_BYTES = 5 * 1024 * 1024
 BAR_SUCCESS = 0.95
+BAR_KEYPOINT_M = 0.010  # the issue's bar on the mean object keypoint error
 
 
-def first_at_bar(rows: list[dict], bar: float = BAR_SUCCESS) -> dict | None:
-    """The first evaluation row whose success rate reaches ``bar``, or None."""
+def first_at_bar(rows: list[dict], bar: float = BAR_SUCCESS, max_error_m: float | None = None) -> dict | None:
+    """The first evaluation row whose success rate reaches ``bar`` (and whose mean keypoint error
+    is at most ``max_error_m``, where given), or None."""
     for r in rows:
-        if r.get("eval/success_rate", 0.0) >= bar:
-            return {"env_steps": r["env_steps"], "success_rate": r["eval/success_rate"],
-                    "keypoint_error_m": r.get("eval/keypoint_error_m")}
+        err = r.get("eval/keypoint_error_m")
+        if r.get("eval/success_rate", 0.0) >= bar and (max_error_m is None or (err is not None and err <= max_error_m)):
+            return {"env_steps": r["env_steps"], "success_rate": r["eval/success_rate"], "keypoint_error_m": err}
     return None
+
+
+def evaluation_summary(evaluation: Path) -> dict:
+    """A regrind-evaluate report as the record lists it (its file, starts, episodes, success, error)."""
+    from stages.common.artifacts import read_json
+
+    a = read_json(evaluation, "evaluation")
+    return {"file": evaluation.name, "starts": a.provenance.get("config", {}).get("starts", "demo"),
+            "num_episodes": a.data["num_episodes"], "success_rate": a.data["success_rate"],
+            "keypoint_error_mean_m": a.data["keypoint_error_mean_m"]}
 
 
 def ci_bar(evaluation: Path) -> dict:
@@ -55,7 +67,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--reference", type=Path, required=True)
-    ap.add_argument("--evaluation", type=Path, default=None)
+    # (again for more reports, e.g. the augmented starts': the first sets the CI bar)
+    ap.add_argument("--evaluation", type=Path, action="append", default=[])
     ap.add_argument("--commands", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
@@ -84,10 +97,12 @@ def main(argv=None) -> int:
         "links": links,
         "support_level": bundle.meta.get("support_level"),
         "first_eval_at_bar": first_at_bar(evals),
+        "first_eval_at_both_bars": first_at_bar(evals, max_error_m=BAR_KEYPOINT_M),
+        "cpu_evaluations": [evaluation_summary(e) for e in args.evaluation],
         "last_eval": {k: v for k, v in (evals[-1] if evals else {}).items()
                       if k in ("env_steps", "eval/success_rate", "eval/keypoint_error_m", "eval/avg_episode_length")},
         "commands": (args.commands.read_text().splitlines() if args.commands else []),
-        "ci_bar": ci_bar(args.evaluation) if args.evaluation else None,
+        "ci_bar": ci_bar(args.evaluation[0]) if args.evaluation else None,
     }
     (out / "record.json").write_text(json.dumps(record, indent=1) + "\n")
     print(f"shipped {pair} ({record['env_steps']:,d} env steps, {record['gpu_wall_s']:.0f} s on "
