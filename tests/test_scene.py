@@ -74,6 +74,11 @@ def test_layout_and_default_pose(task, hand):
     np.testing.assert_allclose(palm.xpos, R0 @ q[:3], atol=1e-12)
     np.testing.assert_allclose(palm.xmat.reshape(3, 3), R0 @ Rx @ Ry @ Rz, atol=1e-12)
     np.testing.assert_allclose(s.wrist_qpos(palm.xmat.reshape(3, 3), palm.xpos), q[:6], atol=1e-9)
+    from stages.common.models.scene import chain_pose
+
+    p, R = chain_pose(q[:6], R0)  # (deploy's UR5e frames use it and its inverse)
+    np.testing.assert_allclose(p, palm.xpos, atol=1e-12)
+    np.testing.assert_allclose(R, palm.xmat.reshape(3, 3), atol=1e-12)
     # the first hinge's axis 45 degrees up from the fingers (away from the tasks' gimbal lock)
     np.testing.assert_allclose(R0[:, 0], np.array([1.0, 0.0, 1.0]) / np.sqrt(2.0), atol=1e-5)  # the MJCF stores ~7 digits
     # at palm_down_angles the palm faces the table: human wrist frame x = world +x, z = world -z

@@ -35,6 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from stages.common.errors import InputError
+from stages.common.models.scene import chain_pose, chain_qpos
 
 # UR5e standard DH parameters (Universal Robots, "Parameters for calculations of kinematics and dynamics")
 UR5E_DH_A = (0.0, -0.425, -0.3922, 0.0, 0.0, 0.0)
@@ -157,22 +158,19 @@ class WristFrames:
 
     def flange_target(self, wrist: np.ndarray):
         import pinocchio as pin
-        from scipy.spatial.transform import Rotation
 
-        w = np.asarray(wrist, np.float64)
-        W_T_P = pin.SE3(self.R0 @ Rotation.from_euler("XYZ", w[3:6]).as_matrix(), self.R0 @ w[:3])
+        p, R = chain_pose(wrist, self.R0)
+        W_T_P = pin.SE3(R, p)
         return self.W_T_B.inverse() * W_T_P * self.F_T_P.inverse()
 
     def wrist(self, B_T_F, near: np.ndarray | None = None) -> np.ndarray:
         """Wrist coordinates of the flange pose; angles nearest ``near`` (either Euler solution,
         each angle modulo 2 pi)."""
-        from scipy.spatial.transform import Rotation
-
         W_T_P = self.W_T_B * B_T_F * self.F_T_P
-        t = self.R0.T @ W_T_P.translation
-        r = Rotation.from_matrix(self.R0.T @ W_T_P.rotation).as_euler("XYZ")
+        w = chain_qpos(W_T_P.translation, W_T_P.rotation, self.R0)
+        t, r = w[:3], w[3:]
         if near is None:
-            return np.r_[t, r]
+            return w
         near = np.asarray(near, np.float64)[3:6]
         alt = np.array([r[0] + np.pi, np.pi - r[1], r[2] + np.pi])  # the same rotation
         best = None

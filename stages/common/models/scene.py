@@ -308,10 +308,7 @@ class Scene:
 
     def wrist_qpos(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The 6 wrist joints putting the palm at rotation R (3, 3), position p (3,)."""
-        from scipy.spatial.transform import Rotation
-
-        R0 = self.wrist_mount
-        return np.r_[R0.T @ np.asarray(p, float), Rotation.from_matrix(R0.T @ np.asarray(R, float)).as_euler("XYZ")]
+        return chain_qpos(p, R, self.wrist_mount)
 
     def default_ctrl(self) -> np.ndarray:
         return self.default_qpos()[: self.nu].copy()
@@ -438,6 +435,13 @@ def chain_pose(wrist_qpos: np.ndarray, mount: np.ndarray) -> tuple[np.ndarray, n
     6 wrist joints on a base rotated by ``mount``: (R0 t, R0 Rx Ry Rz)."""
     w = np.asarray(wrist_qpos, dtype=np.float64)
     return mount @ w[:3], mount @ Rotation.from_euler("XYZ", w[3:6]).as_matrix()
+
+
+def chain_qpos(p: np.ndarray, R: np.ndarray, mount: np.ndarray) -> np.ndarray:
+    """The 6 wrist joints that put the chain's last link at world (position ``p``, rotation ``R``):
+    the inverse of `chain_pose` (the angles as scipy's intrinsic XYZ gives them)."""
+    return np.r_[mount.T @ np.asarray(p, np.float64),
+                 Rotation.from_matrix(mount.T @ np.asarray(R, np.float64)).as_euler("XYZ")]
 
 
 def palm_down_mount(cfg: HandConfig) -> np.ndarray:
