@@ -2,10 +2,11 @@
 the Makefile's hidden sim-to-sim gap alone, and the whole gap: how far the policy transfers out
 of MJX and what breaks it.
 
-    python benchmarks/sim2sim_gaps.py checkpoints/screwdriver-leap/policy.npz runs/screwdriver-leap [--seeds 2]
+    python benchmarks/sim2sim_gaps.py checkpoints/screwdriver-leap/policy.npz runs/screwdriver-leap [--seeds 2] [--label L]
 
-Writes ``benchmarks/results/sim2sim_gaps_<pair>.json`` (per gap: successes over the seeds, ticks
-whose targets the safety layer clamped).
+Writes ``benchmarks/results/sim2sim_gaps_<pair>[_<label>].json`` (per gap: successes over the
+seeds, ticks whose targets the safety layer clamped); a label names the
+policy (``before``, ``after`` the sysid-informed retraining).
 """
 
 from __future__ import annotations
@@ -22,8 +23,11 @@ from stages.deploy.sim import SimGaps
 
 RESULTS = Path(__file__).resolve().parent / "results"
 # the Makefile's GAP (--delay 2 --kp-scale 0.8 --kd-scale 0.8 --friction-scale 0.7), whole and by element
+# (and how much less friction the policy holds on with: sysid's replays in free air cannot see it)
 GAPS = {"none": {}, "delay 1": {"delay": 1}, "delay 2": {"delay": 2}, "gains x0.8": {"kp": 0.8, "kd": 0.8},
-        "friction x0.7": {"friction": 0.7}, "the whole gap": {"delay": 2, "kp": 0.8, "kd": 0.8, "friction": 0.7}}
+        "friction x0.9": {"friction": 0.9}, "friction x0.8": {"friction": 0.8}, "friction x0.7": {"friction": 0.7},
+        "delay 2, gains x0.8": {"delay": 2, "kp": 0.8, "kd": 0.8},
+        "the whole gap": {"delay": 2, "kp": 0.8, "kd": 0.8, "friction": 0.7}}
 
 
 def main() -> None:
@@ -31,6 +35,7 @@ def main() -> None:
     ap.add_argument("policy", type=Path)
     ap.add_argument("run", type=Path, help="runs/<pair> with reference.npz and scene.xml")
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--label", default=None, help="names the output (sim2sim_gaps_<pair>_<label>.json)")
     args = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -41,9 +46,11 @@ def main() -> None:
                                   Path(tmp) / f"{seed}.mcap", gaps=SimGaps(**gap), seed=seed, force=True)
                 wins += bool(s["success"])
                 clamped.append(int(s["clamped_ticks"]))
-            rows.append({"gap": name, "sim_gaps": gap, "successes": wins, "episodes": args.seeds, "clamped_ticks": clamped})
-            print(f"{name:14s} success {wins}/{args.seeds}  clamped ticks {clamped}", flush=True)
-    out = RESULTS / f"sim2sim_gaps_{args.run.name.replace('-', '_')}.json"
+            rows.append({"gap": name, "sim_gaps": gap, "successes": wins, "episodes": args.seeds,
+                         "clamped_ticks": clamped})
+            print(f"{name:20s} success {wins}/{args.seeds}  clamped ticks {clamped}", flush=True)
+    label = f"_{args.label}" if args.label else ""
+    out = RESULTS / f"sim2sim_gaps_{args.run.name.replace('-', '_')}{label}.json"
     write_json(out, {"benchmark": "a policy in deploy's sim backend under the sim-to-sim gap's elements",
                      "policy": str(args.policy), "pair": args.run.name, "machine": platform.machine(), "results": rows})
     print(f"wrote {out}")
