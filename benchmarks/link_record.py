@@ -59,9 +59,20 @@ def main(argv=None) -> int:
     record = json.loads((args.run_dir / "record.json").read_text())
     rows = [json.loads(line) for line in (args.run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
     links = [summarise(link) for link in split_links(rows)]
+    # each link's card and wall time from the bundle (meta.links), where the chain's links may have
+    # run on different cards: the record.json is the last link's only
+    if (args.run_dir / "policy.npz").exists():
+        sys.path.insert(0, str(ROOT))
+        from stages.common.policy import read_policy
+
+        meta_links = read_policy(args.run_dir / "policy.npz").meta.get("links", [])
+        if len(meta_links) == len(links):
+            for link, m in zip(links, meta_links, strict=True):
+                link["device"], link["wall_s"] = m.get("device"), m.get("wall_s")
     curve = [{k: r[k] for k in CURVE_KEYS if k in r} for r in rows]
     result = {"benchmark": f"the training links of {args.pair} (benchmarks/gpu_train.sh), its recipe as committed",
-              "device": record["device"], "commit": args.commit, "last_command": record["command"],
+              "device": record["device"], "devices": sorted({link.get("device") or record["device"] for link in links}),
+              "commit": args.commit, "last_command": record["command"],
               "last_wall_s": record["wall_s"], "last_exit_code": record["exit_code"],
               # (entries before, after) the last link: equal where every program was a cache hit
               "last_compilation_cache_entries": record.get("compilation_cache_entries"),
