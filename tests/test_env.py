@@ -15,7 +15,7 @@ import pytest
 from stages.common import jmath
 from stages.common.errors import InputError
 from stages.env import curriculum, observation, randomize, reward
-from stages.env.config import default_config, load_config
+from stages.env.config import ConfigDict, default_config, load_config
 
 BATCH = 2
 
@@ -285,6 +285,41 @@ def test_randomize_model_fields(env):
     com = np.asarray(mv.body_ipos)[:, ob] - np.asarray(m.body_ipos)[None, ob]
     assert np.all(np.abs(com) <= np.asarray(cfg.object_com) + 1e-7)
     assert np.all(np.abs(com).max((0, 1)) > 0.8 * np.asarray(cfg.object_com))
+
+
+def test_randomize_shared_friction_factor(env):
+    """``friction_all``: one factor per env on every geom's sliding friction, on top of the per-geom
+    draws, which it leaves as they were without it (its own PRNG stream)."""
+    cfg = default_config("scissors", "leap").randomize
+    spec, base = env.dr_spec, randomize.base_params(env.sys)
+    key = jax.random.PRNGKey(3)
+    plain = randomize.sample(key, spec, cfg)
+    assert "friction_all" not in plain
+    cfg2 = ConfigDict(cfg.to_dict(), type_safe=False)
+    cfg2.friction_all = [0.6, 0.7]
+    shared = randomize.sample(key, spec, cfg2)
+    for k in plain:
+        np.testing.assert_array_equal(np.asarray(shared[k]), np.asarray(plain[k]), err_msg=k)
+    a = float(shared["friction_all"])
+    assert 0.6 <= a <= 0.7
+    f0 = np.asarray(randomize.fields(base, spec, plain)["geom_friction"])
+    f1 = np.asarray(randomize.fields(base, spec, shared)["geom_friction"])
+    np.testing.assert_allclose(f1[:, 0], a * f0[:, 0], rtol=1e-6)  # every geom, the table's too
+    np.testing.assert_array_equal(f1[:, 1:], f0[:, 1:])  # torsional and rolling as they were
+    draws = jax.vmap(lambda k: randomize.sample(k, spec, cfg2)["friction_all"])(jax.random.split(key, 200))
+    assert float(draws.min()) >= 0.6 and float(draws.max()) <= 0.7 and float(draws.std()) > 0.02
+
+
+def test_friction_all_override_is_checked(tmp_path):
+    p = tmp_path / "f.yaml"
+    p.write_text("randomize:\n  friction_all: [0.6, 1.1]\n")
+    assert load_config("screwdriver", "leap", p).randomize.friction_all == [0.6, 1.1]
+    for bad in ("[1.1, 0.6]", "[0, 1]", "0.7", "[0.6, 0.8, 1.0]"):
+        p.write_text(f"randomize:\n  friction_all: {bad}\n")
+        with pytest.raises(InputError, match=r"f\.yaml.*randomize\.friction_all.*range \[lo, hi\]"):
+            load_config("screwdriver", "leap", p)
+    p.write_text("randomize:\n  friction_all: null\n")
+    assert load_config("screwdriver", "leap", p).randomize.friction_all is None
 
 
 def test_randomize_draws_are_compact_and_nominal_is_the_model(env, state0):

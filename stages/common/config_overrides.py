@@ -61,7 +61,9 @@ NON_NEGATIVE = {"time_scale", "entropy_cost", "max_grad_norm", "clip", "min_rema
                 "wrist_pos_noise", "object_pos_noise", "object_rot_noise", "finger_offset", "failure_lead_s"}
 UNIT_INTERVAL = {"discounting", "gae_lambda", "failure_weight", "failure_decay"}
 # optional sections: null switches them off (e.g. no geometry scaling for a hand's printed tools)
-NULLABLE = {"object_geom_scale"}
+NULLABLE = {"object_geom_scale", "friction_all"}
+# optional [lo, hi] ranges of positive factors (default None: off)
+OPTIONAL_RANGES = {"friction_all"}
 # lists whose length is free (network widths, curriculum schedules)
 ANY_LENGTH = {"policy_hidden_layer_sizes", "value_hidden_layer_sizes", "gravity_steps", "gravity_min", "gravity_max"}
 
@@ -81,7 +83,14 @@ def check_value(key: str, default, value) -> None:
     def number(x):
         return isinstance(x, (int, float)) and not isinstance(x, bool)
 
-    if default is None or (value is None and leaf in NULLABLE):
+    if value is None and leaf in NULLABLE:
+        return
+    if default is None and leaf in OPTIONAL_RANGES:
+        if not (isinstance(value, (list, tuple)) and len(value) == 2 and all(number(x) and math.isfinite(x) for x in value)
+                and 0 < value[0] <= value[1]):
+            bad("null or a range [lo, hi] of factors, 0 < lo <= hi")
+        return
+    if default is None:
         return
     if isinstance(default, bool):
         if not isinstance(value, bool):

@@ -88,6 +88,11 @@ def default_config(task: str, hand: str | Path) -> ConfigDict:
         object_geom_scale=rand.get("object_geom_scale"),  # None or {xy: [lo, hi], z: [lo, hi]}
         friction_robot=[0.5, 1.5],
         friction_other=[0.5, 1.5],  # table and object
+        # None or [lo, hi]: one more factor per env on every geom's sliding friction. A surface that
+        # is slicker than modelled (skin, a print's finish) lowers every contact together; the
+        # per-geom draws above do not, since MuJoCo gives a contact the larger of its two geoms'
+        # coefficients (a LEAP tip on the screwdriver: at least x0.70 of nominal, x1.06 at the median)
+        friction_all=None,
         mass_robot=[0.95, 1.05], mass_object=[0.8, 1.2],  # inertia scaled with mass
         kp=[0.9, 1.1], kd=[0.9, 1.1],
         finger_offset=0.0,  # +- rad on the finger targets (a hand's calibration error)

@@ -75,7 +75,8 @@ def sample(rng, spec: Spec, cfg) -> dict:
 
     mass_robot / mass_object (per robot / object body), com (object bodies, 3), friction_robot /
     friction_other (per geom), kp / kd (per actuator), finger_offset (per actuator, 0 on the wrist)
-    and, where the config scales the object's geometry, geom_scale (x = y, z)."""
+    and, where the config scales the object's geometry, geom_scale (x = y, z), and where it has a
+    ``friction_all`` range, friction_all (one factor on every geom)."""
     ks = jax.random.split(rng, 10)
     nu = len(spec.act_dof)
     com = jnp.asarray(cfg.object_com, jnp.float32)
@@ -91,6 +92,9 @@ def sample(rng, spec: Spec, cfg) -> dict:
         d["geom_scale"] = jnp.stack([_u(ks[7], (), *gs["xy"]), _u(ks[8], (), *gs["z"])])
     d["finger_offset"] = jnp.where(jnp.asarray(spec.finger_act), _u(ks[9], (nu,), -cfg.finger_offset, cfg.finger_offset),
                                    0.0)
+    fa = cfg.get("friction_all")
+    if fa is not None:  # (its own key: the other draws stay those of a config without it)
+        d["friction_all"] = _u(jax.random.fold_in(rng, 10), (), *fa)
     return d
 
 
@@ -117,6 +121,8 @@ def fields(base: dict, spec: Spec, draws: dict) -> dict:
     fr = base["geom_friction"]
     fr = fr.at[spec.robot_geoms, 0].multiply(draws["friction_robot"])
     fr = fr.at[spec.other_geoms, 0].multiply(draws["friction_other"])
+    if "friction_all" in draws:
+        fr = fr.at[:, 0].multiply(draws["friction_all"])
     p["geom_friction"] = fr
     # actuator gains: kp in gainprm[:, 0] and biasprm[:, 1] = -kp; kd in biasprm[:, 2] and dof damping
     kp = base["actuator_gainprm"][:, 0] * draws["kp"]
