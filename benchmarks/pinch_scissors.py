@@ -7,7 +7,7 @@ Damped least squares on the scene's own kinematics then places the thumb tip in 
 hole and the middle tip in the bottom half's, centred in the holes, ``depth`` below each ring's top
 face (thumb, middle) [m]; the fingers are driven there from 3 cm above, then squeezed towards the
 scissors' midline by ``pinch`` [m] (the tips' targets; the servos push the rings' inner walls), and
-the wrist rises 12 cm over 80 frames. The ring centres are read from the object's part frames at the
+the wrist rises 12 cm (world z) over 80 frames. The ring centres are read from the object's part frames at the
 pair's scale (``object.yaml``: ring centre (-0.078, +-0.022) m at 1x, rings 8 mm thick).
 
 Reported per (depths, pinch): the scissors' greatest and final height gain, the pitch of the bottom
@@ -49,6 +49,9 @@ class Pinch:
         self.th, self.mf, self.idx = m.site("th_tip").id, m.site("mf_tip").id, m.site("if_tip").id
         self.bot, self.top = m.body("scissors_bottom").id, m.body("scissors_top").id
         self.oq = int(m.jnt_qposadr[m.joint("object_free").id])
+        from stages.common.models.scene import mount_of
+
+        self.mount = mount_of(m)
 
     def targets(self, depth_t: float, depth_m: float, pinch: float, press: float | None = None) -> list[np.ndarray]:
         """World targets of the thumb and middle tips (and with ``press`` the index tip, that far
@@ -98,7 +101,8 @@ class Pinch:
         q_in, e_in = self.ik(q_above, placed)
         q_pin, e_pin = self.ik(q_in, self.targets(depth_t, depth_m, pinch, press))
         q_lift = q_pin.copy()
-        q_lift[self.act_q[2]] += 0.12
+        # 12 cm up in the world: the chain's translations are along its mount's axes (scene.mount_of)
+        q_lift[self.act_q[:3]] += self.mount.T @ np.array([0.0, 0.0, 0.12])
         start = self.rest - 150
         keys = [(0, self.qref[start]), (40, q_above), (80, q_above), (130, q_in), (150, q_in), (180, q_pin),
                 (220, q_pin), (300, q_lift), (400, q_lift)]

@@ -1,0 +1,97 @@
+"""Does the reference's grasp carry the object at all? Plain MuJoCo (C, float64): robot and object
+put exactly at a reference frame's state (at rest), the frame's targets held (plus a squeeze,
+`stages.common.grip`), and 2 s of full gravity with the wrist's targets fixed.
+
+    python benchmarks/hold_at_frames.py runs/scissors-leap [--frames 240 300 360 600] [--squeeze 0 0.003 0.006]
+
+Unlike a replay (`grip_slip.py`, `diagnose_grip.py`), nothing before the frame can have lost the
+grasp: a grasp that carries the object keeps it within millimetres; one that carries nothing drops
+it in free fall (49 mm in the first 0.1 s). Per frame and squeeze: the object's root body's height
+change and pitch change (its x axis against the horizontal) at 0.1, 0.5, 1 and 2 s, and the normal
+force on the object per touching body at 2 s. Writes ``benchmarks/results/hold_at_frames_<pair>.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from ml_collections import ConfigDict
+from results_files import write_json
+
+from stages.common.grip import object_body_ids, reference_target_offsets
+
+RESULTS = Path(__file__).resolve().parent / "results"
+TIMES = (0.1, 0.5, 1.0, 2.0)  # [s]
+
+
+def pitch(R: np.ndarray) -> float:
+    """[deg] of the body x axis above the horizontal."""
+    return float(np.degrees(np.arcsin(np.clip(R[2, 0], -1.0, 1.0))))
+
+
+def hold(m: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray, root: int, objects: set[int]) -> dict:
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_forward(m, d)
+    p0, a0 = d.xpos[root].copy(), pitch(d.xmat[root].reshape(3, 3))
+    marks = {int(round(t / m.opt.timestep)): t for t in TIMES}
+    rows = []
+    for i in range(1, max(marks) + 1):
+        d.ctrl[:] = ctrl
+        mujoco.mj_step(m, d)
+        if i in marks:
+            rows.append({"t_s": marks[i], "dz_mm": round(1000 * float(d.xpos[root][2] - p0[2]), 1),
+                         "dpitch_deg": round(pitch(d.xmat[root].reshape(3, 3)) - a0, 1)})
+    forces: dict[str, float] = {}
+    f6 = np.zeros(6)
+    for c in range(d.ncon):
+        con = d.contact[c]
+        b1, b2 = int(m.geom_bodyid[con.geom1]), int(m.geom_bodyid[con.geom2])
+        if (b1 in objects) != (b2 in objects):
+            mujoco.mj_contactForce(m, d, c, f6)
+            name = m.body(b2 if b1 in objects else b1).name
+            forces[name] = round(forces.get(name, 0.0) + float(f6[0]), 2)
+    return {"trace": rows, "normal_forces_N": forces}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", type=Path, help="runs/<pair> with reference.npz and scene.xml")
+    ap.add_argument("--frames", nargs="+", type=int, default=None, help="reference frames (default: 4 after the pickup)")
+    ap.add_argument("--squeeze", nargs="+", type=float, default=[0.0, 0.003, 0.006], help="[m]")
+    a = ap.parse_args()
+    m = mujoco.MjModel.from_xml_path(str(a.run / "scene.xml"))
+    z = np.load(a.run / "reference.npz")
+    meta = json.loads(str(z["__header__"]))["meta"]
+    arrays = {k: z[k] for k in z.files if k != "__header__"}
+    n = len(arrays["qpos"])
+    pick = int(meta.get("pickup_index", n // 4))
+    frames = a.frames or [min(pick + k * (n - pick) // 4, n - 1) for k in range(1, 5)]
+    act_q = np.array([m.jnt_qposadr[m.actuator_trnid[i, 0]] for i in range(m.nu)])
+    objects = object_body_ids(m)
+    root, objects = objects[0], set(objects)
+    rows = []
+    for sq in a.squeeze:
+        off = reference_target_offsets(m, arrays, meta, ConfigDict({"squeeze": sq}))
+        for f in frames:
+            ctrl = arrays["qpos"][f][act_q] + (off[f] if off is not None else 0.0)
+            r = {"frame": f, "squeeze_m": sq, "reference_height_m": round(float(arrays["object_pos"][f][2]), 3),
+                 **hold(m, arrays["qpos"][f], ctrl, root, objects)}
+            rows.append(r)
+            trace = "  ".join(f"{x['t_s']:.1f}s {x['dz_mm']:7.1f} mm {x['dpitch_deg']:5.1f} deg" for x in r["trace"])
+            print(f"squeeze {1000 * sq:3.0f} mm  frame {f:4d} (z {r['reference_height_m']:.3f} m): {trace}  "
+                  f"forces {r['normal_forces_N']}", flush=True)
+    out = RESULTS / f"hold_at_frames_{a.run.name.replace('-', '_')}.json"
+    write_json(out, {"benchmark": "the reference's grasp held at its own frames under gravity (plain MuJoCo)",
+                     "run": str(a.run), "machine": platform.machine(), "mujoco": mujoco.__version__,
+                     "object_mass_kg": round(float(m.body_subtreemass[root]), 4), "rows": rows})
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
