@@ -147,13 +147,15 @@ deploy-sim: $(POLICY) $(RUN)/reference.npz
 # sim-to-sim transfer: the policy under a hidden gap, sysid from a replay under that gap, retraining
 # from the policy with the identified scene and lag range, the new policy under the same gap
 S2S := $(RUN)/sim2sim
+# more --env-config files for the retraining, after the recipe and sysid's overrides (e.g. a friction range)
+S2S_ENV_CONFIG ?=
 sim2sim: $(POLICY) $(RUN)/reference.npz $(RUN)/scene.xml
 	mkdir -p $(S2S)
 	$(BIN)/regrind-deploy run $(POLICY) --reference $(RUN)/reference.npz --out $(S2S)/before.mcap --force --no-realtime $(GAP)
 	$(BIN)/regrind-deploy replay $(RUN)/reference.npz --out $(S2S)/replay.mcap --force --no-realtime $(GAP)
 	$(BIN)/regrind-sysid fit $(S2S)/replay.mcap --scene $(RUN)/scene.xml --out $(S2S)/sysid.json --force
 	$(BIN)/regrind-sysid apply $(S2S)/sysid.json --scene $(RUN)/scene.xml --out $(S2S)/scene_sysid.xml --overrides $(S2S)/sysid_env.yaml --force
-	$(BIN)/regrind-train $(RUN)/reference.npz --scene $(S2S)/scene_sysid.xml $(foreach f,$(wildcard stages/env/configs/$(TASK)-$(HAND).yaml) $(S2S)/sysid_env.yaml,--env-config $(f)) --resume $(POLICY) --out $(S2S)/policy --seed $(SEED) --force $(TRAIN_OPTS)
+	$(BIN)/regrind-train $(RUN)/reference.npz --scene $(S2S)/scene_sysid.xml $(foreach f,$(wildcard stages/env/configs/$(TASK)-$(HAND).yaml) $(S2S)/sysid_env.yaml $(S2S_ENV_CONFIG),--env-config $(f)) --resume $(POLICY) --out $(S2S)/policy --seed $(SEED) --force $(TRAIN_OPTS)
 	$(BIN)/regrind-deploy run $(S2S)/policy/policy.npz --reference $(RUN)/reference.npz --scene $(RUN)/scene.xml --out $(S2S)/after.mcap --force --no-realtime $(GAP)
 	$(BIN)/python -c "import sys; from stages.common.artifacts import read_mcap; [print(p, read_mcap(p).meta['summary']) for p in sys.argv[1:]]" $(S2S)/before.mcap $(S2S)/after.mcap
 

@@ -3,7 +3,8 @@
 # gpu_wheels.sh): fine-tune the pair's committed chain checkpoint (checkpoints/<pair>/, exactly:
 # optimiser, normaliser and envs continue) in the identified scene with the pair's recipe and
 # sysid's overrides on top, for SECONDS of training and EXTRA more env steps at most:
-#   bash benchmarks/gpu_sim2sim.sh SECONDS PAIR [EXTRA]
+#   bash benchmarks/gpu_sim2sim.sh SECONDS PAIR [EXTRA [MORE.yaml ...]]
+# (MORE: further --env-config files after sysid's, e.g. stages/env/configs/fine_tune/friction_shared.yaml)
 # It reads runs/<pair>/reference.npz and runs/<pair>/sim2sim/{scene_sysid.xml,sysid_env.yaml}
 # (gpu_checkout.sh PAIR puts the reference in .clean/; `regrind-sysid apply` on .clean's physics-only
 # scene writes the other two) and writes ${OUT:-runs/train}/<pair>-sim2sim/ (policy.npz,
@@ -12,6 +13,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 [[ $# -ge 2 ]] || { echo "usage: bash benchmarks/gpu_sim2sim.sh SECONDS PAIR [EXTRA]" >&2; exit 2; }
 secs=$1 pair=$2 extra=${3:-40000000}
+shift $(( $# < 3 ? $# : 3 ))
+more=()
+for f in "$@"; do [[ -f $f ]] || { echo "$f: missing" >&2; exit 2; }; more+=(--env-config "$f"); done
 source benchmarks/gpu_env.sh
 s2s=runs/$pair/sim2sim
 for f in runs/$pair/reference.npz $s2s/scene_sysid.xml $s2s/sysid_env.yaml; do
@@ -30,7 +34,7 @@ out=${OUT:-runs/train}/$pair-sim2sim
 mkdir -p "$out"
 recipe=stages/env/configs/$pair.yaml
 cmd=(python3 -m stages.train.cli "runs/$pair/reference.npz" --scene "$s2s/scene_sysid.xml"
-     ${recipe:+--env-config "$recipe"} --env-config "$s2s/sysid_env.yaml" --resume "$from/policy.npz"
+     ${recipe:+--env-config "$recipe"} --env-config "$s2s/sysid_env.yaml" "${more[@]}" --resume "$from/policy.npz"
      --out "$out" --num-timesteps $((steps + extra)) --max-walltime "$secs" --force)
 t0=$(date +%s)
 rc=0

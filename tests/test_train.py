@@ -384,19 +384,25 @@ def test_episode_logger_continues_from_its_state():
 
 def test_a_resumed_state_gives_a_new_metric_zeros_and_refuses_anything_else_missing():
     """A reward term added between links adds a metric the stored envs lack: it starts at 0 (each
-    step's output and its episode sum); any other missing leaf is still refused by name."""
+    step's output and its episode sum); an optional randomisation factor starts at 1; any other
+    missing leaf is still refused by name."""
     from stages.common.errors import SchemaError
     from stages.common.policy import flatten_tree, unflatten_tree
-    from stages.train.resume import NEW_METRICS
+    from stages.train.resume import missing_env_leaf
 
-    old = {"metrics": {"reward/contacts": np.full(4, 0.5, np.float32)}, "info": {"support": np.full(4, 0.04, np.float32)},
+    old = {"metrics": {"reward/contacts": np.full(4, 0.5, np.float32)},
+           "info": {"support": np.full(4, 0.04, np.float32), "dr": {"kp": np.full((4, 3), 1.05, np.float32)}},
            "obs": np.ones((4, 2), np.float32)}
     arrays = flatten_tree("env", old)
-    new = {**old, "metrics": {**old["metrics"], "reward/fingertips": np.ones(4, np.float32)}}
-    back = unflatten_tree(arrays, "env", new, "train_state.npz", zeros_where=lambda n: n.startswith(NEW_METRICS))
+    new = {**old, "metrics": {**old["metrics"], "reward/fingertips": np.ones(4, np.float32)},
+           "info": {**old["info"], "dr": {**old["info"]["dr"], "friction_all": np.full(4, 0.7, np.float32)}}}
+    back = unflatten_tree(arrays, "env", new, "train_state.npz", fill=missing_env_leaf)
     np.testing.assert_array_equal(np.asarray(back["metrics"]["reward/fingertips"]), np.zeros(4))
     np.testing.assert_array_equal(np.asarray(back["metrics"]["reward/contacts"]), np.full(4, 0.5))
     np.testing.assert_array_equal(np.asarray(back["info"]["support"]), np.full(4, 0.04, np.float32))
+    # a fine-tune's shared friction factor: nominal (1) until the env's next reset draws it
+    np.testing.assert_array_equal(np.asarray(back["info"]["dr"]["friction_all"]), np.ones(4))
+    np.testing.assert_array_equal(np.asarray(back["info"]["dr"]["kp"]), np.full((4, 3), 1.05, np.float32))
     other = {**old, "info": {**old["info"], "lag": np.zeros(4)}}
     with pytest.raises(SchemaError, match="env/info/lag"):
-        unflatten_tree(arrays, "env", other, "train_state.npz", zeros_where=lambda n: n.startswith(NEW_METRICS))
+        unflatten_tree(arrays, "env", other, "train_state.npz", fill=missing_env_leaf)

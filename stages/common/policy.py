@@ -51,11 +51,11 @@ def flatten_tree(prefix: str, tree) -> dict[str, np.ndarray]:
 
 def unflatten_tree(arrays: Mapping[str, np.ndarray], prefix: str, template, source: str | Path,
                    missing: str = "is missing: the bundle was written for another network",
-                   expects: str = "the network expects", zeros_where: Callable[[str], bool] | None = None):
+                   expects: str = "the network expects", fill: Callable[[str], float | None] | None = None):
     """Fill a ``template`` pytree (arrays or ``jax.ShapeDtypeStruct`` leaves) with the arrays
     `flatten_tree` named, each cast to its leaf's dtype; a missing name or another shape is a
     `SchemaError` naming ``source`` and the array, except that a missing name for which
-    ``zeros_where(name)`` holds is filled with zeros."""
+    ``fill(name)`` gives a value is filled with it."""
     import jax
     import jax.numpy as jnp
 
@@ -63,8 +63,9 @@ def unflatten_tree(arrays: Mapping[str, np.ndarray], prefix: str, template, sour
     filled = []
     for path, leaf in leaves:
         name = f"{prefix}/" + "/".join(_key_name(p) for p in path)
-        if name not in arrays and zeros_where is not None and zeros_where(name):
-            filled.append(jnp.zeros(np.shape(leaf), leaf.dtype))
+        value = fill(name) if name not in arrays and fill is not None else None
+        if value is not None:
+            filled.append(jnp.full(np.shape(leaf), value, leaf.dtype))
             continue
         if name not in arrays:
             raise SchemaError(source, name, missing)

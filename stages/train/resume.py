@@ -32,6 +32,17 @@ DATA_FIELDS = ("time", "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "qfrc_ap
 
 # where a resumed run may meet metrics the stored envs lack (zeros; see read_state)
 NEW_METRICS = ("env/metrics/", "env/info/episode_metrics/")
+# optional domain-randomisation draws a resumed run's config may add (its nominal factor 1 until
+# the env's next reset draws it; stages/env/randomize.py)
+NEW_DRAWS = ("env/info/dr/friction_all",)
+
+
+def missing_env_leaf(name: str) -> float | None:
+    """What a stored env lacking the leaf ``name`` continues with: 0 for a metric, 1 for an optional
+    randomisation factor, None (refused) for anything else."""
+    if name.startswith(NEW_METRICS):
+        return 0.0
+    return 1.0 if name in NEW_DRAWS else None
 
 
 def state_path(bundle: str | Path) -> Path:
@@ -100,10 +111,11 @@ def read_state(bundle, network: dict, num_envs: int):
                             expects="this run's training state has")
         # a metric the stored envs did not have (a reward term added between links) starts at 0:
         # metrics are each step's outputs and their episode sums, which nothing the envs or the
-        # policy compute reads
+        # policy compute reads; an optional randomisation factor added by a fine-tune's config
+        # (randomize.friction_all) is 1 until the env's next reset
         stored = unflatten_tree(arrays, "env", _stored(env_template), path,
                                 missing="is missing (another env)", expects="this run's envs have",
-                                zeros_where=lambda name: name.startswith(NEW_METRICS))
+                                fill=missing_env_leaf)
         import jax
 
         full = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), env_template.pipeline_state)
