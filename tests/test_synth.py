@@ -393,3 +393,27 @@ def test_cli_refuses_bad_input_before_any_work(tmp_path):
     assert (tmp_path / "demo.mcap").read_bytes() == b"keep"
     r = CliRunner().invoke(main, ["--task", "scissors", "--out", str(tmp_path / "new"), "--distance", "-0.8"])
     assert r.exit_code == 2 and "field '--distance': must be > 0 m" in r.output and not (tmp_path / "new").exists()
+    # task options: KEY=NUMBER, and only the task script's own
+    r = CliRunner().invoke(main, ["--task", "scissors", "--out", str(tmp_path / "new"), "--task-option", "roll"])
+    assert r.exit_code == 2 and "expected KEY=NUMBER" in r.output and len(r.output.strip().splitlines()) == 1
+    r = CliRunner().invoke(main, ["--task", "screwdriver", "--out", str(tmp_path / "new"), "--task-option", "roll=1"])
+    assert r.exit_code == 2 and "the screwdriver script has no such option; its options: none" in r.output
+    assert not (tmp_path / "new").exists()
+
+
+def test_scissors_roll_option_turns_the_held_scissors_about_their_blade_axis(scissors):
+    """``roll``: the scripted turn ends rolled about the blades' axis (body +x) by that much, the
+    hand keeping its grasp in the object's frame; 0 (the default) is the flat script."""
+    from scipy.spatial.transform import Rotation
+
+    from stages.common.geometry import quat_to_mat
+    from stages.synth.tasks import task_options
+
+    assert task_options("scissors") == {"roll": 0.0} and task_options("screwdriver") == {}
+    rolled = make_motion("scissors", options={"roll": 1.75})
+    R0, R1 = quat_to_mat(scissors.object_quat[-1]), quat_to_mat(rolled.object_quat[-1])
+    np.testing.assert_allclose(R1, R0 @ Rotation.from_euler("x", 1.75).as_matrix(), atol=1e-9)
+    np.testing.assert_allclose(R0 @ np.array([1.0, 0, 0]), [0, -1, 0], atol=1e-9)  # blades to world -y either way
+    # the wrist in the object's frame is the flat script's (the grasp is the same)
+    np.testing.assert_allclose(R1.T @ rolled.wrist_R[-1], R0.T @ scissors.wrist_R[-1], atol=1e-9)
+    np.testing.assert_array_equal(rolled.object_quat[0], scissors.object_quat[0])  # the same rest pose

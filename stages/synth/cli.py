@@ -28,9 +28,11 @@ from .tasks import make_motion
 @click.option("--distance", type=float, default=0.8, show_default=True, help="Camera distance to the workspace [m].")
 @click.option("--no-preview", is_flag=True, help="Skip preview.png.")
 @click.option("--quiet", is_flag=True, help="No progress output.")
+@click.option("--task-option", "task_option", multiple=True, metavar="KEY=VALUE",
+              help="An option of the task's script, a number (e.g. scissors: roll=1.75 [rad]); repeatable.")
 @run_cli
 def main(task, seed, out, force, noise_px, outlier_rate, drop_rate, low_conf_rate, duration, n_cameras, distance,
-         no_preview, quiet):
+         no_preview, quiet, task_option):
     from ..common.artifacts import check_output
     from ..common.cameras import make_rig
 
@@ -41,6 +43,7 @@ def main(task, seed, out, force, noise_px, outlier_rate, drop_rate, low_conf_rat
         raise InputError(None, "--distance", f"must be > 0 m, got {distance}")
     if n_cameras < 2:
         raise InputError(None, "--cameras", f"must be >= 2, got {n_cameras}")
+    options = parse_task_options(task_option)
     noise = NoiseModel(pixel_sigma=noise_px, outlier_rate=outlier_rate, drop_rate=drop_rate, low_conf_rate=low_conf_rate)
     noise.check()
     t0 = time.time()
@@ -50,9 +53,26 @@ def main(task, seed, out, force, noise_px, outlier_rate, drop_rate, low_conf_rat
             click.echo(f"[{time.time() - t0:6.1f} s] {msg}", err=True)
 
     log(f"scripting the {task} motion (grasp IK, finger placement on the object surface)")
-    motion = make_motion(task, duration=duration, verbose=not quiet)
+    motion = make_motion(task, duration=duration, verbose=not quiet, options=options)
     calib = make_rig(n=n_cameras, distance=distance, image_size=(1280, 720))
     config = {"cameras": n_cameras, "camera_distance_m": distance}
+    if options:
+        config["task_options"] = options
     render_capture(motion, out, seed=seed, noise=noise, calibration=calib, force=force, preview=not no_preview,
                    config=config, log=log)
     log(f"wrote {out} ({len(motion.t)} frames at {motion.rate_hz:g} Hz, {n_cameras} cameras)")
+
+
+def parse_task_options(items) -> dict[str, float]:
+    """``KEY=VALUE`` strings -> {key: float}; a malformed one is an `InputError`."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        try:
+            if not sep or not key.strip():
+                raise ValueError
+            out[key.strip()] = float(value)
+        except ValueError:
+            raise InputError(None, "--task-option", f"is {item!r}; expected KEY=NUMBER (e.g. roll=1.75)") from None
+    return out
+

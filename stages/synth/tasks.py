@@ -13,8 +13,10 @@ module holds the machinery they use (``TOOLKIT``) and dispatches to them.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
@@ -178,8 +180,33 @@ TOOLKIT = SimpleNamespace(ObjectScript=ObjectScript, Motion=Motion, ObjectField=
                           held=_held, motion=_motion, rz=_rz, rx=_rx)
 
 
-def make_motion(task: str, duration: float | None = None, rate_hz: float = RATE_HZ, verbose: bool = False) -> Motion:
-    """The scripted demonstration of ``task`` (its module's ``synth_motion``)."""
+# synth_motion's own arguments: anything else in its signature is a task option (``--task-option``)
+_SCRIPT_ARGS = ("kit", "duration", "rate_hz", "verbose")
+
+
+def task_options(task: str) -> dict[str, Any]:
+    """The options of ``task``'s script (keyword arguments of its ``synth_motion`` beyond its own)
+    and their defaults."""
+    import inspect
+
     from ..common import pairs
 
-    return pairs.task(task, "task").synth_motion(TOOLKIT, duration=duration, rate_hz=rate_hz, verbose=verbose)
+    sig = inspect.signature(pairs.task(task, "task").synth_motion)
+    return {k: p.default for k, p in sig.parameters.items() if k not in _SCRIPT_ARGS}
+
+
+def make_motion(task: str, duration: float | None = None, rate_hz: float = RATE_HZ, verbose: bool = False,
+                options: Mapping[str, float] | None = None) -> Motion:
+    """The scripted demonstration of ``task`` (its module's ``synth_motion``), with ``options``
+    (`task_options`; an unknown one is an `InputError` naming it)."""
+    from ..common import pairs
+    from ..common.errors import InputError
+
+    options = dict(options or {})
+    known = task_options(task)
+    for k in options:
+        if k not in known:
+            raise InputError(None, "--task-option", f"{k!r}: the {task} script has no such option; its options: "
+                             + (", ".join(f"{n} (default {v})" for n, v in known.items()) or "none"))
+    return pairs.task(task, "task").synth_motion(TOOLKIT, duration=duration, rate_hz=rate_hz, verbose=verbose,
+                                                 **options)

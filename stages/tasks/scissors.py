@@ -137,13 +137,19 @@ def use_index(t, pos, quat, joint, pickup: int) -> int:
     return pickup + int(hit[0]) if len(hit) else pickup
 
 
-def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verbose: bool = False):
+def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verbose: bool = False,
+                 roll: float = 0.0):
     """Thumb tip in the top half's ring, middle tip in the bottom half's ring (grasped from above,
     reaching from the blade side: with the scissors lying body z up, that is the side where a right
     thumb meets the top half's ring, at body -y); lift while turning the blades to world -y (body +x
     -> world -y); open and close twice to 0.65 rad (37 deg). The bottom half follows the hand
     (middle finger); the top half follows the thumb, whose joints are re-solved along the opening
-    to keep its tip in the moving ring. ``kit``: stages.synth.tasks.TOOLKIT."""
+    to keep its tip in the moving ring. ``kit``: stages.synth.tasks.TOOLKIT.
+
+    ``roll`` [rad]: the turn also rolls the scissors this far about their blade axis (body +x), the
+    hand with them. At 0 they stay flat, held by fingertips pointing down through the rings, which
+    a ring slides off (README "The reference's scissors grasp carries nothing"); rolled past
+    vertical (1.75-2.0) the rings can hang on the fingers."""
     ik = kit.ik
     obj = kit.load_object("scissors", 1.0)
     fld = kit.ObjectField(obj)
@@ -156,7 +162,7 @@ def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verb
     script = kit.ObjectScript(
         p_rest=p_rest, R_rest=np.eye(3), c_local=np.array([ring_x, 0.0, 0.0]),
         lift=np.array([0.0, 0.0, 0.14]), t_pick=1.6 * k, t_lift=(1.8 * k, 3.4 * k),
-        R_final=kit.rz(-np.pi / 2), t_turn=(2.0 * k, 3.6 * k),
+        R_final=kit.rz(-np.pi / 2) @ kit.rx(float(roll)), t_turn=(2.0 * k, 3.6 * k),
         theta_max=0.65, theta_cycles=2, t_theta=(3.8 * k, 7.4 * k), duration=T_end,
     )
     t = kit.frames(T_end, rate_hz)
