@@ -42,6 +42,23 @@ RESULTS = Path(__file__).resolve().parent / "results"
 WRIST = 6  # the floating wrist's actuators come first
 
 
+def object_normal_forces(m: mujoco.MjModel, d: mujoco.MjData, object_bodies) -> dict[str, float]:
+    """[N] normal force on the object (``object_bodies``) per body touching it, summed over its
+    contacts and rounded to 0.01 N (the table as 'world')."""
+    bodies = set(int(b) for b in object_bodies)
+    f6 = np.zeros(6)
+    out: dict[str, float] = {}
+    for c in range(d.ncon):
+        con = d.contact[c]
+        b1, b2 = int(m.geom_bodyid[con.geom1]), int(m.geom_bodyid[con.geom2])
+        if (b1 in bodies) == (b2 in bodies):
+            continue
+        other = m.body(b2 if b1 in bodies else b1).name
+        mujoco.mj_contactForce(m, d, c, f6)
+        out[other] = round(out.get(other, 0.0) + float(f6[0]), 2)
+    return out
+
+
 class Replay:
     """One scene and reference, replayed through the position servos."""
 
@@ -121,18 +138,7 @@ class Replay:
 
     def object_forces(self) -> dict:
         """Normal force on the object per touching body (the table as 'world')."""
-        m, d = self.m, self.d
-        f6 = np.zeros(6)
-        out: dict[str, float] = {}
-        for c in range(d.ncon):
-            con = d.contact[c]
-            b1, b2 = int(m.geom_bodyid[con.geom1]), int(m.geom_bodyid[con.geom2])
-            if (b1 in self.obj_bodies) == (b2 in self.obj_bodies):
-                continue
-            other = m.body(b2 if b1 in self.obj_bodies else b1).name
-            mujoco.mj_contactForce(m, d, c, f6)
-            out[other] = round(out.get(other, 0.0) + float(f6[0]), 2)
-        return out
+        return object_normal_forces(self.m, self.d, self.obj_bodies)
 
     # ---------------------------------------------------------------- search
     def search(self, iterations: int, seed: int = 0, horizon: int = 200, finger_bound: float = 0.3,

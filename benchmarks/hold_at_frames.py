@@ -20,6 +20,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from diagnose_grip import object_normal_forces
 from ml_collections import ConfigDict
 from results_files import write_json
 
@@ -47,16 +48,7 @@ def hold(m: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray, root: int, objec
         if i in marks:
             rows.append({"t_s": marks[i], "dz_mm": round(1000 * float(d.xpos[root][2] - p0[2]), 1),
                          "dpitch_deg": round(pitch(d.xmat[root].reshape(3, 3)) - a0, 1)})
-    forces: dict[str, float] = {}
-    f6 = np.zeros(6)
-    for c in range(d.ncon):
-        con = d.contact[c]
-        b1, b2 = int(m.geom_bodyid[con.geom1]), int(m.geom_bodyid[con.geom2])
-        if (b1 in objects) != (b2 in objects):
-            mujoco.mj_contactForce(m, d, c, f6)
-            name = m.body(b2 if b1 in objects else b1).name
-            forces[name] = round(forces.get(name, 0.0) + float(f6[0]), 2)
-    return {"trace": rows, "normal_forces_N": forces}
+    return {"trace": rows, "normal_forces_N": object_normal_forces(m, d, objects)}
 
 
 def main() -> None:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from diagnose_grip import object_normal_forces
 
 RESULTS = Path(__file__).resolve().parent / "results"
 RING = np.array([-0.078, 0.022])   # ring centre in the bottom half's frame at 1x (top half: y mirrored)
@@ -112,7 +113,6 @@ class Pinch:
         z0 = float(d.qpos[self.oq + 2])
         best = {"gain_mm": -np.inf}
         forces = {}
-        f6 = np.zeros(6)
         for (a, qa), (b, qb) in zip(keys[:-1], keys[1:], strict=True):
             for i in range(a, b):
                 x = (i - a) / (b - a)
@@ -126,14 +126,7 @@ class Pinch:
                     best = {"gain_mm": round(gain, 1), "frame": i, "pitch_deg": round(float(np.degrees(np.arcsin(R[2, 0]))), 1),
                             "blade_tip_height_mm": round(1000 * float(tip[2]), 1)}
             if b == 220:  # after the squeeze: fingertip normal forces on the scissors
-                for c in range(d.ncon):
-                    con = d.contact[c]
-                    b1, b2 = int(m.geom_bodyid[con.geom1]), int(m.geom_bodyid[con.geom2])
-                    obj = {self.bot, self.top}
-                    if (b1 in obj) != (b2 in obj):
-                        mujoco.mj_contactForce(m, d, c, f6)
-                        name = m.body(b2 if b1 in obj else b1).name
-                        forces[name] = round(forces.get(name, 0.0) + float(f6[0]), 2)
+                forces = object_normal_forces(m, d, (self.bot, self.top))
         return {"depth_thumb_m": depth_t, "depth_middle_m": depth_m, "pinch_m": pinch, "index_press_m": press,
                 "ik_error_mm": round(1000 * max(e_in, e_pin), 2), "forces_after_squeeze_N": forces,
                 "best": best, "final_gain_mm": round(1000 * (float(d.qpos[self.oq + 2]) - z0), 1)}
