@@ -11,7 +11,7 @@
 # metrics.jsonl, training.png, train.log, record.json); with PACK=DIR also DIR/<pair>-sim2sim.tar.*.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[[ $# -ge 2 ]] || { echo "usage: bash benchmarks/gpu_sim2sim.sh SECONDS PAIR [EXTRA]" >&2; exit 2; }
+[[ $# -ge 2 ]] || { echo "usage: bash benchmarks/gpu_sim2sim.sh SECONDS PAIR [EXTRA [MORE.yaml ...]]" >&2; exit 2; }
 secs=$1 pair=$2 extra=${3:-40000000}
 shift $(( $# < 3 ? $# : 3 ))
 more=()
@@ -33,6 +33,7 @@ print(int(read_policy(sys.argv[1]).meta["env_steps"]))' "$from/policy.npz")
 out=${OUT:-runs/train}/$pair-sim2sim
 mkdir -p "$out"
 recipe=stages/env/configs/$pair.yaml
+[[ -f $recipe ]] || recipe=""  # (a pair without a recipe trains with the defaults)
 cmd=(python3 -m stages.train.cli "runs/$pair/reference.npz" --scene "$s2s/scene_sysid.xml"
      ${recipe:+--env-config "$recipe"} --env-config "$s2s/sysid_env.yaml" "${more[@]}" --resume "$from/policy.npz"
      --out "$out" --num-timesteps $((steps + extra)) --max-walltime "$secs" --force)
