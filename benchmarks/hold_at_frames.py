@@ -8,7 +8,9 @@ Unlike a replay (`grip_slip.py`, `diagnose_grip.py`), nothing before the frame c
 grasp: a grasp that carries the object keeps it within millimetres; one that carries nothing drops
 it in free fall (49 mm in the first 0.1 s). Per frame and squeeze: the object's root body's height
 change and pitch change (its x axis against the horizontal) at 0.1, 0.5, 1 and 2 s, and the normal
-force on the object per touching body at 2 s. Writes ``benchmarks/results/hold_at_frames_<pair>.json``.
+force on the object per touching body at 2 s. Writes ``benchmarks/results/hold_at_frames_<pair>.json``;
+with ``--render DIR``, also ``DIR/hold_<frame>_<squeeze mm>.png`` per row: the held state at the
+start (left) and after 2 s (right), from the side (`regrind-render`'s renderer).
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ def pitch(R: np.ndarray) -> float:
     return float(np.degrees(np.arcsin(np.clip(R[2, 0], -1.0, 1.0))))
 
 
-def hold(m: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray, root: int, objects: set[int]) -> dict:
+def hold(m: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray, root: int, objects: set[int]) -> tuple[dict, np.ndarray]:
+    """The row of one held state, and the qpos at the end."""
     d = mujoco.MjData(m)
     d.qpos[:] = qpos
     mujoco.mj_forward(m, d)
@@ -48,7 +51,19 @@ def hold(m: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray, root: int, objec
         if i in marks:
             rows.append({"t_s": marks[i], "dz_mm": round(1000 * float(d.xpos[root][2] - p0[2]), 1),
                          "dpitch_deg": round(pitch(d.xmat[root].reshape(3, 3)) - a0, 1)})
-    return {"trace": rows, "normal_forces_N": object_normal_forces(m, d, objects)}
+    return {"trace": rows, "normal_forces_N": object_normal_forces(m, d, objects)}, d.qpos.copy()
+
+
+def render_pair(scene: Path, meta: dict, start: np.ndarray, end: np.ndarray, out: Path) -> None:
+    """The start and end states side by side, the camera on the object at its start."""
+    import imageio.v3 as iio
+
+    from stages.render.render import CameraSpec, render_reference
+
+    imgs = render_reference({"qpos": np.stack([start, end]), "meta": meta}, scene, frames=[0, 1], markers=(),
+                            camera=CameraSpec(distance=0.7, azimuth=90.0, elevation=-10.0))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    iio.imwrite(out, np.concatenate(list(imgs), axis=1))
 
 
 def main() -> None:
@@ -56,6 +71,7 @@ def main() -> None:
     ap.add_argument("run", type=Path, help="runs/<pair> with reference.npz and scene.xml")
     ap.add_argument("--frames", nargs="+", type=int, default=None, help="reference frames (default: 4 after the pickup)")
     ap.add_argument("--squeeze", nargs="+", type=float, default=[0.0, 0.003, 0.006], help="[m]")
+    ap.add_argument("--render", type=Path, default=None, help="a folder for a picture per row (start, after 2 s)")
     a = ap.parse_args()
     m = mujoco.MjModel.from_xml_path(str(a.run / "scene.xml"))
     z = np.load(a.run / "reference.npz")
@@ -72,9 +88,12 @@ def main() -> None:
         off = reference_target_offsets(m, arrays, meta, ConfigDict({"squeeze": sq}))
         for f in frames:
             ctrl = arrays["qpos"][f][act_q] + (off[f] if off is not None else 0.0)
-            r = {"frame": f, "squeeze_m": sq, "reference_height_m": round(float(arrays["object_pos"][f][2]), 3),
-                 **hold(m, arrays["qpos"][f], ctrl, root, objects)}
+            row, end = hold(m, arrays["qpos"][f], ctrl, root, objects)
+            r = {"frame": f, "squeeze_m": sq, "reference_height_m": round(float(arrays["object_pos"][f][2]), 3), **row}
             rows.append(r)
+            if a.render is not None:
+                render_pair(a.run / "scene.xml", meta, arrays["qpos"][f], end,
+                            a.render / f"hold_{f}_{1000 * sq:.0f}mm.png")
             trace = "  ".join(f"{x['t_s']:.1f}s {x['dz_mm']:7.1f} mm {x['dpitch_deg']:5.1f} deg" for x in r["trace"])
             print(f"squeeze {1000 * sq:3.0f} mm  frame {f:4d} (z {r['reference_height_m']:.3f} m): {trace}  "
                   f"forces {r['normal_forces_N']}", flush=True)
