@@ -2,13 +2,14 @@
 put exactly at a reference frame's state (at rest), the frame's targets held (plus a squeeze,
 `stages.common.grip`), and 2 s of full gravity with the wrist's targets fixed.
 
-    python benchmarks/hold_at_frames.py runs/scissors-leap [--frames 240 300 360 600] [--squeeze 0 0.003 0.006]
+    python benchmarks/hold_at_frames.py runs/scissors-leap [--frames 240 300 360 600] [--squeeze 0 0.003 0.006] \
+        [--finger-kp-scale 400] [--render DIR]
 
 Unlike a replay (`grip_slip.py`, `diagnose_grip.py`), nothing before the frame can have lost the
 grasp: a grasp that carries the object keeps it within millimetres; one that carries nothing drops
 it in free fall (49 mm in the first 0.1 s). Per frame and squeeze: the object's root body's height
 change and pitch change (its x axis against the horizontal) at 0.1, 0.5, 1 and 2 s, and the normal
-force on the object per touching body at 2 s. Writes ``benchmarks/results/hold_at_frames_<pair>.json``;
+force on the object per touching body at 2 s. Writes ``benchmarks/results/hold_at_frames_<pair>[_kp<scale>].json``;
 with ``--render DIR``, also ``DIR/hold_<frame>_<squeeze mm>.png`` per row: the held state at the
 start (left) and after 2 s (right), from the side (`regrind-render`'s renderer).
 """
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from diagnose_grip import object_normal_forces
+from diagnose_grip import WRIST, object_normal_forces
 from ml_collections import ConfigDict
 from results_files import write_json
 
@@ -72,8 +73,12 @@ def main() -> None:
     ap.add_argument("--frames", nargs="+", type=int, default=None, help="reference frames (default: 4 after the pickup)")
     ap.add_argument("--squeeze", nargs="+", type=float, default=[0.0, 0.003, 0.006], help="[m]")
     ap.add_argument("--render", type=Path, default=None, help="a folder for a picture per row (start, after 2 s)")
+    ap.add_argument("--finger-kp-scale", type=float, default=1.0,
+                    help="the finger servos' kp and kd times this (force limits as they are; diagnose_grip.py's)")
     a = ap.parse_args()
     m = mujoco.MjModel.from_xml_path(str(a.run / "scene.xml"))
+    for prm, col in ((m.actuator_gainprm, 0), (m.actuator_biasprm, 1), (m.actuator_biasprm, 2)):
+        prm[WRIST:, col] *= a.finger_kp_scale  # (gainprm[0] = kp, biasprm[1] = -kp, biasprm[2] = -kd)
     z = np.load(a.run / "reference.npz")
     meta = json.loads(str(z["__header__"]))["meta"]
     arrays = {k: z[k] for k in z.files if k != "__header__"}
@@ -97,10 +102,12 @@ def main() -> None:
             trace = "  ".join(f"{x['t_s']:.1f}s {x['dz_mm']:7.1f} mm {x['dpitch_deg']:5.1f} deg" for x in r["trace"])
             print(f"squeeze {1000 * sq:3.0f} mm  frame {f:4d} (z {r['reference_height_m']:.3f} m): {trace}  "
                   f"forces {r['normal_forces_N']}", flush=True)
-    out = RESULTS / f"hold_at_frames_{a.run.name.replace('-', '_')}.json"
+    kp = f"_kp{a.finger_kp_scale:g}" if a.finger_kp_scale != 1.0 else ""
+    out = RESULTS / f"hold_at_frames_{a.run.name.replace('-', '_')}{kp}.json"
     write_json(out, {"benchmark": "the reference's grasp held at its own frames under gravity (plain MuJoCo)",
                      "run": str(a.run), "machine": platform.machine(), "mujoco": mujoco.__version__,
-                     "object_mass_kg": round(float(m.body_subtreemass[root]), 4), "rows": rows})
+                     "object_mass_kg": round(float(m.body_subtreemass[root]), 4),
+                     "finger_kp_scale": a.finger_kp_scale, "rows": rows})
     print(f"wrote {out}")
 
 
