@@ -9,7 +9,8 @@ Unlike a replay (`grip_slip.py`, `diagnose_grip.py`), nothing before the frame c
 grasp: a grasp that carries the object keeps it within millimetres; one that carries nothing drops
 it in free fall (49 mm in the first 0.1 s). Per frame and squeeze: the object's root body's height
 change and pitch change (its x axis against the horizontal) at 0.1, 0.5, 1 and 2 s, and the normal
-force on the object per touching body at 2 s. Writes ``benchmarks/results/hold_at_frames_<pair>[_kp<scale>].json``;
+force on the object per touching body at 2 s; per frame, how well the robot geoms near the object
+oppose each other along their normals (`opposition`). Writes ``benchmarks/results/hold_at_frames_<pair>[_kp<scale>].json``;
 with ``--render DIR``, also ``DIR/hold_<frame>_<squeeze mm>.png`` per row: the held state at the
 start (left) and after 2 s (right), from the side (`regrind-render`'s renderer).
 """
@@ -27,7 +28,7 @@ from diagnose_grip import WRIST, object_normal_forces
 from ml_collections import ConfigDict
 from results_files import write_json
 
-from stages.common.grip import object_body_ids, reference_target_offsets
+from stages.common.grip import closest_point, object_body_ids, reference_target_offsets
 
 RESULTS = Path(__file__).resolve().parent / "results"
 TIMES = (0.1, 0.5, 1.0, 2.0)  # [s]
@@ -53,6 +54,34 @@ def hold(m: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray, root: int, objec
             rows.append({"t_s": marks[i], "dz_mm": round(1000 * float(d.xpos[root][2] - p0[2]), 1),
                          "dpitch_deg": round(pitch(d.xmat[root].reshape(3, 3)) - a0, 1)})
     return {"trace": rows, "normal_forces_N": object_normal_forces(m, d, objects)}, d.qpos.copy()
+
+
+def opposition(m: mujoco.MjModel, qpos: np.ndarray, objects: set[int], within: float = 0.005) -> dict:
+    """How well the robot's collision geoms within ``within`` of the object can push against each
+    other along their contact normals: the least |sum f_k n_k| over f_k >= 0 with sum f_k = 1
+    (non-negative least squares; 0: some pushes cancel exactly, a squeeze that holds without
+    friction; 1: every push is the same way). Friction can still hold a grasp whose value is above 0."""
+    from scipy.optimize import nnls
+
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_forward(m, d)
+    collides = lambda g: bool(m.geom_contype[g] or m.geom_conaffinity[g])  # noqa: E731
+    obj_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in objects and collides(g)]
+    names, normals = [], []
+    for g in range(m.ngeom):
+        if m.geom_bodyid[g] in objects or m.geom_bodyid[g] == 0 or not collides(g):
+            continue
+        dist, point, _, n = closest_point(m, d, [g], obj_geoms)
+        if point is not None and dist < within:
+            names.append(m.geom(g).name)
+            normals.append(n)
+    if not normals:
+        return {"geoms": [], "residual": None}
+    N = np.array(normals).T
+    w = 10.0  # the sum-to-one row's weight: enforced to ~1e-3
+    f, _ = nnls(np.vstack([N, w * np.ones(N.shape[1])]), np.r_[0.0, 0.0, 0.0, w])
+    return {"geoms": names, "residual": round(float(np.linalg.norm(N @ f)), 3)}
 
 
 def render_pair(scene: Path, meta: dict, start: np.ndarray, end: np.ndarray, out: Path) -> None:
@@ -89,12 +118,16 @@ def main() -> None:
     objects = object_body_ids(m)
     root, objects = objects[0], set(objects)
     rows = []
+    opposed = {f: opposition(m, arrays["qpos"][f], objects) for f in frames}
+    for f, o in opposed.items():
+        print(f"frame {f:4d}: {len(o['geoms'])} robot geoms within 5 mm, opposition residual {o['residual']}")
     for sq in a.squeeze:
         off = reference_target_offsets(m, arrays, meta, ConfigDict({"squeeze": sq}))
         for f in frames:
             ctrl = arrays["qpos"][f][act_q] + (off[f] if off is not None else 0.0)
             row, end = hold(m, arrays["qpos"][f], ctrl, root, objects)
-            r = {"frame": f, "squeeze_m": sq, "reference_height_m": round(float(arrays["object_pos"][f][2]), 3), **row}
+            r = {"frame": f, "squeeze_m": sq, "reference_height_m": round(float(arrays["object_pos"][f][2]), 3),
+                 "opposition": opposed[f], **row}
             rows.append(r)
             if a.render is not None:
                 render_pair(a.run / "scene.xml", meta, arrays["qpos"][f], end,
