@@ -40,13 +40,7 @@ cmd=(python3 -m stages.train.cli "runs/$pair/reference.npz" --scene "$s2s/scene_
 t0=$(date +%s)
 rc=0
 "${cmd[@]}" >>"$out/train.log" 2>&1 || rc=$?
-python3 - "$out/record.json" "$rc" "$t0" "${cmd[*]}" <<'PY'
-import json, sys, time
-import jax
-path, rc, t0, cmd = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
-json.dump({"device": jax.devices()[0].device_kind, "exit_code": rc, "wall_s": round(time.time() - t0, 1),
-           "command": cmd}, open(path, "w"), indent=1)
-PY
+python3 benchmarks/run_record.py "$out/record.json" "$rc" "$t0" "${cmd[*]}"
 tail -n 4 "$out/train.log"
 if [[ -n ${PACK:-} ]]; then
   mkdir -p "$PACK"

@@ -56,14 +56,7 @@ for spec in "$@"; do
     rc=0
     "${cmd[@]}" >>"$out/train.log" 2>&1 || rc=$?  # (set -e would end the subshell before the record)
     cache_after=$( (find "$JAX_COMPILATION_CACHE_DIR" -maxdepth 1 -name '*-cache' 2>/dev/null || true) | wc -l)
-    python3 - "$out/record.json" "$rc" "$t0" "${cmd[*]}" "$cache_before" "$cache_after" <<'PY'
-import json, sys, time
-import jax
-path, rc, t0, cmd = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
-json.dump({"device": jax.devices()[0].device_kind, "exit_code": rc, "wall_s": round(time.time() - t0, 1),
-           "command": cmd, "compilation_cache_entries": [int(sys.argv[5]), int(sys.argv[6])]},
-          open(path, "w"), indent=1)
-PY
+    python3 benchmarks/run_record.py "$out/record.json" "$rc" "$t0" "${cmd[*]}" "$cache_before" "$cache_after"
   ) &
   pids+=($!)
 done
