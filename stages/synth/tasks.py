@@ -158,8 +158,8 @@ def _progress(iterable, desc: str, verbose: bool):
 
 def _held(R_o: np.ndarray, p_o: np.ndarray, R_bw: np.ndarray, p_bw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Wrist (R (N, 3, 3), p (N, 3)) rigid in the object's frame: the grasp (R_bw, p_bw) carried by
-    the object poses (R_o, p_o)."""
-    return np.einsum("nij,jk->nik", R_o, R_bw), p_o + np.einsum("nij,j->ni", R_o, p_bw)
+    the object poses (R_o, p_o); the grasp is one pose or one per frame ((N, 3, 3), (N, 3))."""
+    return R_o @ R_bw, p_o + np.einsum("nij,nj->ni", R_o, np.broadcast_to(p_bw, p_o.shape))
 
 
 def _motion(task: str, t, wR, wp, q, p_o, R_o, theta, script: ObjectScript, obj: ObjectModel, held: np.ndarray,
@@ -177,7 +177,7 @@ def _motion(task: str, t, wR, wp, q, p_o, R_o, theta, script: ObjectScript, obj:
 # the task modules' scripts (stages/tasks/<task>.py, `Task.synth_motion`) get this toolkit
 TOOLKIT = SimpleNamespace(ObjectScript=ObjectScript, Motion=Motion, ObjectField=ObjectField, ik=ik, hand=H,
                           load_object=load_object, frames=_frames, approach=_approach, progress=_progress,
-                          held=_held, motion=_motion, rz=_rz, rx=_rx)
+                          held=_held, motion=_motion, rz=_rz, rx=_rx, minjerk=minjerk, slerp=_slerp_mats)
 
 
 # synth_motion's own arguments: anything else in its signature is a task option (``--task-option``)

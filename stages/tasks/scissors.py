@@ -138,33 +138,148 @@ def use_index(t, pos, quat, joint, pickup: int) -> int:
 
 
 def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verbose: bool = False,
-                 roll: float = 0.0):
-    """Thumb tip in the top half's ring, middle tip in the bottom half's ring (grasped from above,
-    reaching from the blade side: with the scissors lying body z up, that is the side where a right
-    thumb meets the top half's ring, at body -y); lift while turning the blades to world -y (body +x
-    -> world -y); open and close twice to 0.65 rad (37 deg). The bottom half follows the hand
-    (middle finger); the top half follows the thumb, whose joints are re-solved along the opening
-    to keep its tip in the moving ring. ``kit``: stages.synth.tasks.TOOLKIT.
+                 hook: float = 1.0, roll: float = -np.pi / 2):
+    """Lift the scissors, turn the blades to world -y, open and close twice to 0.65 rad (37 deg).
+    ``kit``: stages.synth.tasks.TOOLKIT.
 
-    ``roll`` [rad]: the turn also rolls the scissors this far about their blade axis (body +x), the
-    hand with them. At 0 they stay flat, held by fingertips pointing down through the rings, which
-    a ring slides off (README "The reference's scissors grasp carries nothing"); rolled past
-    vertical (1.75-2.0) the rings can hang on the fingers."""
+    ``hook`` = 1 (the default): the hook grasp (`_hook_grasp`): index, middle and ring fingers dip
+    into the bottom half's large ring, thumb into the top half's; once lifted the three fingers
+    pass through the ring and curl under its near band, and the turn rolls the scissors upright
+    (``roll`` [rad] about the blade axis, body +x; -pi/2 puts the finger ring below the thumb's),
+    so the ring hangs on three fingers spread along the handle. ``hook`` = 0: the earlier
+    fingertip grasp (`_tip_grasp`), thumb and middle tips pointing down into the rings, which a
+    ring slides off (README "The reference's scissors grasp carries nothing"); it was made with
+    ``roll`` = 0 (the scissors stay flat)."""
+    if hook:
+        return _hook_grasp(kit, duration, rate_hz, verbose, float(roll))
+    return _tip_grasp(kit, duration, rate_hz, verbose, float(roll))
+
+
+def _script(kit, obj, T_end: float, roll: float, ring_x: float):
+    """The object's motion (both grasps): pickup at 1.6 s, lift 0.14 m over 1.8-3.4 s while turning
+    the blades to world -y (and rolling by ``roll`` about them) over 2.0-3.6 s, then two opening
+    and closing cycles over 3.8-7.4 s (times for an 8 s duration; they scale with it)."""
+    k = T_end / 8.0
+    p_rest = np.array([0.02, 0.0, obj.rest_height])
+    return kit.ObjectScript(
+        p_rest=p_rest, R_rest=np.eye(3), c_local=np.array([ring_x, 0.0, 0.0]),
+        lift=np.array([0.0, 0.0, 0.14]), t_pick=1.6 * k, t_lift=(1.8 * k, 3.4 * k),
+        R_final=kit.rz(-np.pi / 2) @ kit.rx(roll), t_turn=(2.0 * k, 3.6 * k),
+        theta_max=0.65, theta_cycles=2, t_theta=(3.8 * k, 7.4 * k), duration=T_end,
+    )
+
+
+def _thumb_over_opening(kit, obj, fld, script, R_w, p_w, q0, top_local, verbose: bool,
+                        table: bool, w_pen: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
+    """The thumb's joints keeping its tip at ``top_local`` (the top half's frame) while the
+    scissors open, the wrist (R_w, p_w) rigid in the bottom half's frame at rest: with the wrist
+    rigid the thumb's IK depends on theta only, so it is solved on a grid of theta (warm-started)
+    for interpolation per frame; ``table``: keep clear of the table (the lying pose) or not (a
+    pose that only exists lifted); ``w_pen``: the IK's penetration weight. -> (grid (14,), thumb
+    joints (14, 4))."""
+    ik = kit.ik
+    p_rest = script.p_rest
+    grid = np.linspace(0.0, script.theta_max, 14)
+    q_grid = [q0]
+    for th in kit.progress(grid[1:], "scissors: thumb IK over the opening", verbose):
+        _, pq = obj.part_poses(p_rest, mat_to_quat(np.eye(3)), th)
+        R_top = quat_to_mat(pq[1])
+        sc = ik.Scene(fld, p_rest, mat_to_quat(np.eye(3)), float(th), table=table)
+        tgt = p_rest + R_top @ top_local
+        s = ik.solve(ik.Targets(points=[(4, tgt, 1.0)], directions=[(3, 4, -R_top[:, 2], 0.01)]), sc, R_w, p_w,
+                     q_grid[-1], free_joints=range(0, 4), q_ref=q0, w_ref=0.001, w_pen=w_pen, max_nfev=60)
+        q_grid.append(s.q)
+    return grid, np.array(q_grid)[:, :4]
+
+
+HOOK_TIPS = {8: -0.094, 12: -0.078, 16: -0.062}  # [m] body x of the index, middle, ring tips in the ring
+LITTLE_CLEAR = (0.2, -0.3, 0.1, 0.1)  # [rad] little finger abducted and extended
+
+
+def _hook_grasp(kit, duration, rate_hz, verbose, roll):
+    """The hook grasp. On the lying scissors (palm down, fingers towards body +y, little finger
+    towards the blades): index, middle and ring tips 16 mm apart along the bottom half's ring hole
+    (body x -0.094..-0.062), thumb tip in the top half's. From 5 mm to 35 mm of lift the fingers
+    pass through the hole and curl under its near band (tips 21 mm below the ring's plane, beside
+    the band), the wrist settling 17 mm towards the object: the ring then rests on three distal
+    phalanges spread over 32 mm, which hold it against pitching as well as against falling (the
+    hole is 5 mm wider than a finger). The turn's roll stands the scissors upright with that ring
+    below the thumb's."""
     ik = kit.ik
     obj = kit.load_object("scissors", 1.0)
     fld = kit.ObjectField(obj)
     T_end = 8.0 if duration is None else float(duration)
-    k = T_end / 8.0  # the script's times scale with the duration
+    k = T_end / 8.0
+    script = _script(kit, obj, T_end, roll, ring_x=-0.078)
+    p_rest = script.p_rest
+    t = kit.frames(T_end, rate_hz)
+    p_o, R_o, theta = script.state(t)
+    I = mat_to_quat(np.eye(3))
+
+    # the grasp on the lying scissors: fingers +y, little finger +x, palm down
+    R_ref = np.stack([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]], axis=-1)
+    q_ref = np.array([0.3, 0.6, 0.3, 0.3] + [0.0, 0.5, 1.2, 0.8] * 3 + [0.0, 0.8, 1.2, 0.8])
+    top_dip = np.array([-0.085, -0.022, 0.004])
+    down = np.array([0.0, 0.0, -1.0])
+    targets = ik.Targets(
+        points=[(4, p_rest + top_dip, 1.0)] + [(tip, p_rest + [x, 0.022, 0.0005], 1.0) for tip, x in HOOK_TIPS.items()],
+        directions=[(tip - 1, tip, down, 0.01) for tip in HOOK_TIPS] + [(3, 4, down, 0.005)],
+    )
+    g = ik.solve(targets, ik.Scene(fld, p_rest, I, 0.0), R_ref, p_rest + np.array([-0.08, -0.07, 0.07]), q_ref,
+                 free_wrist=True, R_ref=R_ref, q_ref=q_ref, max_nfev=400)
+    # the hooked hand, solved with the scissors 0.1 m up (no table beneath): fingertips under the
+    # near band, DIPs in the hole, thumb 2 mm deeper in its ring
+    up = np.array([0.0, 0.0, 0.10])
+    top_local = np.array([-0.085, -0.022, 0.002])
+    hooked = ik.Targets(
+        points=[(tip, p_rest + up + [x, 0.011, -0.021], 1.0) for tip, x in HOOK_TIPS.items()]
+        + [(tip - 1, p_rest + up + [x, 0.021, -0.004], 0.5) for tip, x in HOOK_TIPS.items()]
+        + [(4, p_rest + up + top_local, 1.0)],
+        directions=[(3, 4, down, 0.005)],
+    )
+    # the little finger, over the top half's shank, lifts straight out of the way of its opening
+    q_b0 = g.q.copy()
+    q_b0[16:20] = LITTLE_CLEAR
+    b = ik.solve(hooked, ik.Scene(fld, p_rest + up, I, 0.0), g.R, g.p + up, q_b0, free_joints=range(16), free_wrist=True,
+                 R_ref=g.R, q_ref=g.q, w_ref=0.001, w_pen=50.0, max_nfev=400)
+    b_p = b.p - up
+
+    n = len(t)
+    wR, wp, q = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 20))
+    pre = t < script.t_pick
+    wR[pre], wp[pre], q[pre] = kit.approach(t[pre], 0.3 * k, script.t_pick - 0.2 * k, g.R, g.p, g.q, g.q,
+                                            np.array([0.0, 0.0, 0.08]), 0.0)
+    post = ~pre
+    # how far into the hook, by how high the ring is: through the hole only once clear of the table
+    h = kit.minjerk((p_o[:, 2] - p_rest[2] - 0.005) / 0.030)
+    R_bw = kit.slerp(g.R, b.R, h)
+    p_bw = (1 - h)[:, None] * (g.p - p_rest) + h[:, None] * (b_p - p_rest)
+    wR[post], wp[post] = kit.held(R_o[post], p_o[post], R_bw[post], p_bw[post])
+    q[post] = (1 - h[post])[:, None] * g.q + h[post][:, None] * b.q
+    grid, thumb = _thumb_over_opening(kit, obj, fld, script, b.R, b_p, b.q, top_local, verbose, table=False,
+                                       w_pen=50.0)
+    for j in range(4):
+        q[post, j] = (1 - h[post]) * g.q[j] + h[post] * np.interp(theta[post], grid, thumb[:, j])
+    return kit.motion("scissors", t, wR, wp, q, p_o, R_o, theta, script, obj, post, (4, *HOOK_TIPS),
+                      ("open_close", script.t_theta), rate_hz)
+
+
+def _tip_grasp(kit, duration, rate_hz, verbose, roll):
+    """The fingertip grasp: thumb tip in the top half's ring, middle tip in the bottom half's ring
+    (grasped from above, reaching from the blade side: with the scissors lying body z up, that is
+    the side where a right thumb meets the top half's ring, at body -y). The bottom half follows
+    the hand (middle finger); the top half follows the thumb, whose joints are re-solved along the
+    opening to keep its tip in the moving ring."""
+    ik = kit.ik
+    obj = kit.load_object("scissors", 1.0)
+    fld = kit.ObjectField(obj)
+    T_end = 8.0 if duration is None else float(duration)
+    k = T_end / 8.0
     ring_x = -0.082
     top_local = np.array([ring_x, -0.022, 0.003])     # thumb tip in the top half's ring hole (top frame)
     bot_local = np.array([ring_x, 0.022, 0.0005])     # middle tip in the bottom half's ring hole
-    p_rest = np.array([0.02, 0.0, obj.rest_height])
-    script = kit.ObjectScript(
-        p_rest=p_rest, R_rest=np.eye(3), c_local=np.array([ring_x, 0.0, 0.0]),
-        lift=np.array([0.0, 0.0, 0.14]), t_pick=1.6 * k, t_lift=(1.8 * k, 3.4 * k),
-        R_final=kit.rz(-np.pi / 2) @ kit.rx(float(roll)), t_turn=(2.0 * k, 3.6 * k),
-        theta_max=0.65, theta_cycles=2, t_theta=(3.8 * k, 7.4 * k), duration=T_end,
-    )
+    script = _script(kit, obj, T_end, roll, ring_x)
+    p_rest = script.p_rest
     t = kit.frames(T_end, rate_hz)
     p_o, R_o, theta = script.state(t)
 
@@ -190,22 +305,9 @@ def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verb
     post = ~pre
     wR[post], wp[post] = kit.held(R_o[post], p_o[post], R_bw, p_bw)
     q[post] = g.q
-    # the thumb follows the top half's ring while the scissors open and close: with the wrist
-    # rigid in the bottom half's frame the thumb's IK depends on theta only, so it is solved on a
-    # grid of theta (warm-started) and interpolated per frame
-    grid = np.linspace(0.0, script.theta_max, 14)
-    q_grid = [g.q]
-    for th in kit.progress(grid[1:], "scissors: thumb IK over the opening", verbose):
-        _, pq = obj.part_poses(p_rest, mat_to_quat(np.eye(3)), th)
-        R_top = quat_to_mat(pq[1])
-        sc = ik.Scene(fld, p_rest, mat_to_quat(np.eye(3)), float(th))
-        tgt = p_rest + R_top @ top_local
-        s = ik.solve(ik.Targets(points=[(4, tgt, 1.0)], directions=[(3, 4, -R_top[:, 2], 0.01)]), sc, g.R, g.p,
-                     q_grid[-1], free_joints=range(0, 4), q_ref=g.q, w_ref=0.001, max_nfev=60)
-        q_grid.append(s.q)
-    q_grid = np.array(q_grid)
+    grid, thumb = _thumb_over_opening(kit, obj, fld, script, g.R, g.p, g.q, top_local, verbose, table=True)
     for j in range(4):
-        q[post, j] = np.interp(theta[post], grid, q_grid[:, j])
+        q[post, j] = np.interp(theta[post], grid, thumb[:, j])
     return kit.motion("scissors", t, wR, wp, q, p_o, R_o, theta, script, obj, post, (4, 12),
                       ("open_close", script.t_theta), rate_hz)
 
