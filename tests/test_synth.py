@@ -181,16 +181,33 @@ def test_scissors_task_spec(scissors):
             cycles, opened = cycles + 1, False
     assert cycles >= 2
     assert theta.max() <= obj.hinge.range[1] and theta.min() >= obj.hinge.range[0]
-    # thumb in the top half's ring, middle finger in the bottom half's ring: the tips inside the
-    # ring holes (ring centre (-0.078, +-0.022), inner semi-axes 0.036 x 0.0105 in the part frame)
+    # the hook grasp: thumb in the top half's ring, index, middle and ring fingers in the bottom
+    # half's (ring centre (-0.078, +-0.022), inner semi-axes 0.036 x 0.0105, 8 mm thick, in the part
+    # frame): every contacting tip inside its hole at the pickup; once lifted the three fingers pass
+    # through the bottom ring (DIP inside the hole, tip below the ring's underside, z < -8 mm, by
+    # more than a finger radius) and curl under its near band (tip towards the palm, y < 0.022)
     grasped = m.contact[:, 4]
+    pick = int(np.flatnonzero(grasped)[0])
     pp, pq = obj.part_poses(m.object_pos, m.object_quat, theta)
-    for tip, part, y_c in ((4, 1, -0.022), (12, 0, 0.022)):
+
+    def local(k, part):
         R = quat_to_mat(pq[:, part])
-        local = np.einsum("nji,nj->ni", R, m.keypoints[:, tip] - pp[:, part])[grasped]
-        ell = ((local[:, 0] + 0.078) / 0.036) ** 2 + ((local[:, 1] - y_c) / 0.0105) ** 2
-        assert ell.max() < 1.0
-        assert np.abs(local[:, 2]).max() < 0.012
+        return np.einsum("nji,nj->ni", R, m.keypoints[:, k] - pp[:, part])
+
+    def in_hole(p, y_c):
+        return ((p[..., 0] + 0.078) / 0.036) ** 2 + ((p[..., 1] - y_c) / 0.0105) ** 2 < 1.0
+
+    thumb = local(4, 1)[grasped]
+    assert in_hole(thumb, -0.022).all() and np.abs(thumb[:, 2]).max() < 0.012
+    assert set(np.flatnonzero(m.contact[pick])) == {4, 8, 12, 16}
+    for tip in (8, 12, 16):
+        assert in_hole(local(tip, 0)[pick], 0.022) and abs(local(tip, 0)[pick, 2]) < 0.012
+        dip, end = local(tip - 1, 0)[lifted], local(tip, 0)[lifted]
+        assert in_hole(dip, 0.022).all()
+        assert end[:, 2].max() < -0.008 - 0.008 and end[:, 1].max() < 0.022
+    # three fingers spread along the handle: the outer two tips >= 25 mm apart along body x
+    assert np.ptp(local(8, 0)[lifted][:, 0] - local(16, 0)[lifted][:, 0]) < 0.01
+    assert np.abs(local(16, 0)[lifted][:, 0] - local(8, 0)[lifted][:, 0]).min() > 0.025
 
 
 def test_screwdriver_task_spec(screwdriver):
@@ -245,8 +262,10 @@ def test_contacts_and_penetration_against_exact_meshes(motion):
 
 
 def test_object_follows_the_grasp(motion):
-    """After pickup the wrist is rigid in the (root) object frame."""
-    post = motion.contact.any(axis=1)
+    """Once the object is 4 cm up the wrist is rigid in the (root) object frame (the scissors' hook
+    grasp settles the wrist 17 mm towards them as the fingers pass through the ring, over the first
+    35 mm of the lift)."""
+    post = motion.contact.any(axis=1) & (motion.object_pos[:, 2] > motion.obj.rest_height + 0.04)
     R_o = quat_to_mat(motion.object_quat[post])
     rel_R = np.einsum("nji,njk->nik", R_o, motion.wrist_R[post])
     rel_p = np.einsum("nji,nj->ni", R_o, motion.wrist_p[post] - motion.object_pos[post])

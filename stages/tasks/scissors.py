@@ -170,16 +170,16 @@ def _script(kit, obj, T_end: float, roll: float, ring_x: float):
 
 
 def _thumb_over_opening(kit, obj, fld, script, R_w, p_w, q0, top_local, verbose: bool,
-                        table: bool, w_pen: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
+                        table: bool, w_pen: float = 5.0, n: int = 14) -> tuple[np.ndarray, np.ndarray]:
     """The thumb's joints keeping its tip at ``top_local`` (the top half's frame) while the
     scissors open, the wrist (R_w, p_w) rigid in the bottom half's frame at rest: with the wrist
     rigid the thumb's IK depends on theta only, so it is solved on a grid of theta (warm-started)
     for interpolation per frame; ``table``: keep clear of the table (the lying pose) or not (a
-    pose that only exists lifted); ``w_pen``: the IK's penetration weight. -> (grid (14,), thumb
-    joints (14, 4))."""
+    pose that only exists lifted); ``w_pen``: the IK's penetration weight; ``n``: grid points.
+    -> (grid (n,), thumb joints (n, 4))."""
     ik = kit.ik
     p_rest = script.p_rest
-    grid = np.linspace(0.0, script.theta_max, 14)
+    grid = np.linspace(0.0, script.theta_max, n)
     q_grid = [q0]
     for th in kit.progress(grid[1:], "scissors: thumb IK over the opening", verbose):
         _, pq = obj.part_poses(p_rest, mat_to_quat(np.eye(3)), th)
@@ -193,18 +193,18 @@ def _thumb_over_opening(kit, obj, fld, script, R_w, p_w, q0, top_local, verbose:
 
 
 HOOK_TIPS = {8: -0.094, 12: -0.078, 16: -0.062}  # [m] body x of the index, middle, ring tips in the ring
-LITTLE_CLEAR = (0.2, -0.3, 0.1, 0.1)  # [rad] little finger abducted and extended
 
 
 def _hook_grasp(kit, duration, rate_hz, verbose, roll):
-    """The hook grasp. On the lying scissors (palm down, fingers towards body +y, little finger
-    towards the blades): index, middle and ring tips 16 mm apart along the bottom half's ring hole
-    (body x -0.094..-0.062), thumb tip in the top half's. From 5 mm to 35 mm of lift the fingers
-    pass through the hole and curl under its near band (tips 21 mm below the ring's plane, beside
-    the band), the wrist settling 17 mm towards the object: the ring then rests on three distal
-    phalanges spread over 32 mm, which hold it against pitching as well as against falling (the
-    hole is 5 mm wider than a finger). The turn's roll stands the scissors upright with that ring
-    below the thumb's."""
+    """The hook grasp. On the lying scissors, the hand above the rings with its palm vertical,
+    facing the top half's ring (body -y), fingers pointing down, little finger towards the blades:
+    index, middle and ring tips 16 mm apart along the bottom half's ring hole (body x
+    -0.094..-0.062), thumb tip in the top half's ring. From 5 mm to 35 mm of lift the three fingers
+    push through the hole, tips 24 mm below the ring's plane: the ring then hangs on three fingers
+    spread over 32 mm, which hold it against pitching as well as against falling (the hole is 5 mm
+    wider than a finger). The turn's roll stands the scissors upright with that ring below the
+    thumb's. The thumb opens and closes them, by palmar abduction: the rings part along the palm's
+    normal."""
     ik = kit.ik
     obj = kit.load_object("scissors", 1.0)
     fld = kit.ObjectField(obj)
@@ -216,32 +216,28 @@ def _hook_grasp(kit, duration, rate_hz, verbose, roll):
     p_o, R_o, theta = script.state(t)
     I = mat_to_quat(np.eye(3))
 
-    # the grasp on the lying scissors: fingers +y, little finger +x, palm down
-    R_ref = np.stack([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]], axis=-1)
-    q_ref = np.array([0.3, 0.6, 0.3, 0.3] + [0.0, 0.5, 1.2, 0.8] * 3 + [0.0, 0.8, 1.2, 0.8])
-    top_dip = np.array([-0.085, -0.022, 0.004])
+    # fingers down (world -z), little finger +x, palm facing -y
+    R_ref = np.stack([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]], axis=-1)
+    q_ref = np.array([0.3, 0.6, 0.3, 0.3] + [0.0, 0.3, 0.3, 0.2] * 3 + [0.2, 0.3, 0.3, 0.2])
+    top_local = np.array([-0.085, -0.022, 0.004])   # thumb tip in the top half's ring hole (top frame)
     down = np.array([0.0, 0.0, -1.0])
     targets = ik.Targets(
-        points=[(4, p_rest + top_dip, 1.0)] + [(tip, p_rest + [x, 0.022, 0.0005], 1.0) for tip, x in HOOK_TIPS.items()],
+        points=[(4, p_rest + top_local, 1.0)] + [(tip, p_rest + [x, 0.022, 0.0005], 1.0) for tip, x in HOOK_TIPS.items()],
         directions=[(tip - 1, tip, down, 0.01) for tip in HOOK_TIPS] + [(3, 4, down, 0.005)],
     )
-    g = ik.solve(targets, ik.Scene(fld, p_rest, I, 0.0), R_ref, p_rest + np.array([-0.08, -0.07, 0.07]), q_ref,
+    g = ik.solve(targets, ik.Scene(fld, p_rest, I, 0.0), R_ref, p_rest + np.array([-0.08, 0.03, 0.17]), q_ref,
                  free_wrist=True, R_ref=R_ref, q_ref=q_ref, max_nfev=400)
-    # the hooked hand, solved with the scissors 0.1 m up (no table beneath): fingertips under the
-    # near band, DIPs in the hole, thumb 2 mm deeper in its ring
+    # the fingers through the ring, solved with the scissors 0.1 m up (no table beneath): tips
+    # 24 mm below the ring's plane, DIPs at its mid-plane
     up = np.array([0.0, 0.0, 0.10])
-    top_local = np.array([-0.085, -0.022, 0.002])
-    hooked = ik.Targets(
-        points=[(tip, p_rest + up + [x, 0.011, -0.021], 1.0) for tip, x in HOOK_TIPS.items()]
-        + [(tip - 1, p_rest + up + [x, 0.021, -0.004], 0.5) for tip, x in HOOK_TIPS.items()]
+    through = ik.Targets(
+        points=[(tip, p_rest + up + [x, 0.022, -0.024], 1.0) for tip, x in HOOK_TIPS.items()]
+        + [(tip - 1, p_rest + up + [x, 0.022, -0.004], 0.5) for tip, x in HOOK_TIPS.items()]
         + [(4, p_rest + up + top_local, 1.0)],
         directions=[(3, 4, down, 0.005)],
     )
-    # the little finger, over the top half's shank, lifts straight out of the way of its opening
-    q_b0 = g.q.copy()
-    q_b0[16:20] = LITTLE_CLEAR
-    b = ik.solve(hooked, ik.Scene(fld, p_rest + up, I, 0.0), g.R, g.p + up, q_b0, free_joints=range(16), free_wrist=True,
-                 R_ref=g.R, q_ref=g.q, w_ref=0.001, w_pen=50.0, max_nfev=400)
+    b = ik.solve(through, ik.Scene(fld, p_rest + up, I, 0.0), g.R, g.p + up, g.q, free_wrist=True, R_ref=g.R,
+                 q_ref=g.q, w_ref=0.001, w_pen=50.0, max_nfev=600)
     b_p = b.p - up
 
     n = len(t)
@@ -250,18 +246,24 @@ def _hook_grasp(kit, duration, rate_hz, verbose, roll):
     wR[pre], wp[pre], q[pre] = kit.approach(t[pre], 0.3 * k, script.t_pick - 0.2 * k, g.R, g.p, g.q, g.q,
                                             np.array([0.0, 0.0, 0.08]), 0.0)
     post = ~pre
-    # how far into the hook, by how high the ring is: through the hole only once clear of the table
+    # how far through the ring, by how high it is: only once clear of the table
     h = kit.minjerk((p_o[:, 2] - p_rest[2] - 0.005) / 0.030)
     R_bw = kit.slerp(g.R, b.R, h)
     p_bw = (1 - h)[:, None] * (g.p - p_rest) + h[:, None] * (b_p - p_rest)
     wR[post], wp[post] = kit.held(R_o[post], p_o[post], R_bw[post], p_bw[post])
     q[post] = (1 - h[post])[:, None] * g.q + h[post][:, None] * b.q
     grid, thumb = _thumb_over_opening(kit, obj, fld, script, b.R, b_p, b.q, top_local, verbose, table=False,
-                                       w_pen=50.0)
+                                      w_pen=50.0, n=27)
     for j in range(4):
         q[post, j] = (1 - h[post]) * g.q[j] + h[post] * np.interp(theta[post], grid, thumb[:, j])
-    return kit.motion("scissors", t, wR, wp, q, p_o, R_o, theta, script, obj, post, (4, *HOOK_TIPS),
-                      ("open_close", script.t_theta), rate_hz)
+    m = kit.motion("scissors", t, wR, wp, q, p_o, R_o, theta, script, obj, post, (4, *HOOK_TIPS),
+                   ("open_close", script.t_theta), rate_hz)
+    # through the ring, the fingers touch it with their distal phalanges (at the DIPs), the tips
+    # hang below it
+    through_ring = post & (h >= 0.5)
+    m.contact[np.ix_(through_ring, list(HOOK_TIPS))] = False
+    m.contact[np.ix_(through_ring, [tip - 1 for tip in HOOK_TIPS])] = True
+    return m
 
 
 def _tip_grasp(kit, duration, rate_hz, verbose, roll):
