@@ -270,8 +270,8 @@ def test_object_follows_the_grasp(motion):
     rel_R = np.einsum("nji,njk->nik", R_o, motion.wrist_R[post])
     rel_p = np.einsum("nji,nj->ni", R_o, motion.wrist_p[post] - motion.object_pos[post])
     assert np.ptp(rel_R, axis=0).max() < 1e-9 and np.ptp(rel_p, axis=0).max() < 1e-9
-    # and the object really moves with it
-    assert np.ptp(motion.object_pos[post, 2]) > 0.1
+    # and the object really moves with it from the pickup
+    assert np.ptp(motion.object_pos[motion.contact.any(axis=1), 2]) > 0.1
 
 
 # ------------------------------------------------------------------------------------ capture folder
@@ -420,19 +420,25 @@ def test_cli_refuses_bad_input_before_any_work(tmp_path):
     assert not (tmp_path / "new").exists()
 
 
-def test_scissors_roll_option_turns_the_held_scissors_about_their_blade_axis(scissors):
+def test_scissors_options_roll_and_the_tip_grasp(scissors):
     """``roll``: the scripted turn ends rolled about the blades' axis (body +x) by that much, the
-    hand keeping its grasp in the object's frame; 0 (the default) is the flat script."""
+    hand keeping its grasp in the object's frame (default -pi/2: upright, the finger ring below);
+    ``hook=0``: the earlier fingertip grasp, thumb and middle tips only."""
     from scipy.spatial.transform import Rotation
 
     from stages.common.geometry import quat_to_mat
     from stages.synth.tasks import task_options
 
-    assert task_options("scissors") == {"roll": 0.0} and task_options("screwdriver") == {}
-    rolled = make_motion("scissors", options={"roll": 1.75})
+    assert task_options("scissors") == {"hook": 1.0, "roll": -np.pi / 2} and task_options("screwdriver") == {}
+    rolled = make_motion("scissors", options={"roll": -1.2})
     R0, R1 = quat_to_mat(scissors.object_quat[-1]), quat_to_mat(rolled.object_quat[-1])
-    np.testing.assert_allclose(R1, R0 @ Rotation.from_euler("x", 1.75).as_matrix(), atol=1e-9)
+    np.testing.assert_allclose(R1, R0 @ Rotation.from_euler("x", -1.2 + np.pi / 2).as_matrix(), atol=1e-9)
     np.testing.assert_allclose(R0 @ np.array([1.0, 0, 0]), [0, -1, 0], atol=1e-9)  # blades to world -y either way
-    # the wrist in the object's frame is the flat script's (the grasp is the same)
+    np.testing.assert_allclose(R0 @ np.array([0, 1.0, 0]), [0, 0, -1], atol=1e-9)  # the bottom half's ring below
+    # the wrist in the object's frame is the default's (the grasp is the same)
     np.testing.assert_allclose(R1.T @ rolled.wrist_R[-1], R0.T @ scissors.wrist_R[-1], atol=1e-9)
     np.testing.assert_array_equal(rolled.object_quat[0], scissors.object_quat[0])  # the same rest pose
+    tip = make_motion("scissors", options={"hook": 0.0, "roll": 0.0})
+    held = tip.contact.any(axis=1)
+    assert set(np.flatnonzero(tip.contact[held].any(axis=0))) == {4, 12}
+    np.testing.assert_allclose(quat_to_mat(tip.object_quat[-1]) @ np.array([0, 0, 1.0]), [0, 0, 1], atol=1e-9)  # flat
