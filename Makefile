@@ -24,7 +24,9 @@ ALL_TARGETS := $(if $(call have,synth),$(RUN)/capture/capture.json) \
                $(if $(call have,augment),$(RUN)/augment.npz)
 
 SRC = $(shell find stages schemas assets -type f \( -name '*.py' -o -name '*.json' -o -name '*.yaml' -o -name '*.xml' \) 2>/dev/null)
-stage_src = $(wildcard stages/$(1)/*.py) $(wildcard stages/common/*.py stages/common/*/*.py)
+# a stage depends on its own modules, the shared ones and the task scripts (stages/tasks: the synthetic
+# motions, phase detection and success rules)
+stage_src = $(wildcard stages/$(1)/*.py) $(wildcard stages/common/*.py stages/common/*/*.py stages/tasks/*.py)
 
 .PHONY: all setup test test-fast lint bench bench-gpu clean help
 all: $(ALL_TARGETS)

@@ -195,27 +195,19 @@ def _thumb_over_opening(kit, obj, fld, script, R_w, p_w, q0, top_local, verbose:
 HOOK_TIPS = {8: -0.094, 12: -0.078, 16: -0.062}  # [m] body x of the index, middle, ring tips in the ring
 
 
-def _hook_grasp(kit, duration, rate_hz, verbose, roll):
-    """The hook grasp. On the lying scissors, the hand above the rings with its palm vertical,
-    facing the top half's ring (body -y), fingers pointing down, little finger towards the blades:
-    index, middle and ring tips 16 mm apart along the bottom half's ring hole (body x
-    -0.094..-0.062), thumb tip in the top half's ring. From 5 mm to 35 mm of lift the three fingers
-    push through the hole, tips 24 mm below the ring's plane: the ring then hangs on three fingers
-    spread over 32 mm, which hold it against pitching as well as against falling (the hole is 5 mm
-    wider than a finger). The turn's roll stands the scissors upright with that ring below the
-    thumb's. The thumb opens and closes them, by palmar abduction: the rings part along the palm's
-    normal."""
-    ik = kit.ik
-    obj = kit.load_object("scissors", 1.0)
-    fld = kit.ObjectField(obj)
-    T_end = 8.0 if duration is None else float(duration)
-    k = T_end / 8.0
-    script = _script(kit, obj, T_end, roll, ring_x=-0.078)
-    p_rest = script.p_rest
-    t = kit.frames(T_end, rate_hz)
-    p_o, R_o, theta = script.state(t)
-    I = mat_to_quat(np.eye(3))
+_HOOK_SOLUTIONS: dict = {}  # the hook grasp's IK (20 s), solved once per process: it depends on nothing given
 
+
+def _hook_solution(kit, obj, script, verbose: bool):
+    """The hook grasp's inverse kinematics: the lying grasp ``g``, the hand through the ring ``b``
+    (its wrist ``b_p`` at the rest pose), and the thumb's joints over the opening (grid, (n, 4))."""
+    key = (id(kit), float(script.theta_max), tuple(script.p_rest))
+    if key in _HOOK_SOLUTIONS:
+        return _HOOK_SOLUTIONS[key]
+    ik = kit.ik
+    fld = kit.ObjectField(obj)
+    p_rest = script.p_rest
+    I = mat_to_quat(np.eye(3))
     # fingers down (world -z), little finger +x, palm facing -y
     R_ref = np.stack([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]], axis=-1)
     q_ref = np.array([0.3, 0.6, 0.3, 0.3] + [0.0, 0.3, 0.3, 0.2] * 3 + [0.2, 0.3, 0.3, 0.2])
@@ -239,6 +231,30 @@ def _hook_grasp(kit, duration, rate_hz, verbose, roll):
     b = ik.solve(through, ik.Scene(fld, p_rest + up, I, 0.0), g.R, g.p + up, g.q, free_wrist=True, R_ref=g.R,
                  q_ref=g.q, w_ref=0.001, w_pen=50.0, max_nfev=600)
     b_p = b.p - up
+    grid, thumb = _thumb_over_opening(kit, obj, fld, script, b.R, b_p, b.q, top_local, verbose, table=False,
+                                      w_pen=50.0, n=27)
+    _HOOK_SOLUTIONS[key] = (g, b, b_p, grid, thumb)
+    return _HOOK_SOLUTIONS[key]
+
+
+def _hook_grasp(kit, duration, rate_hz, verbose, roll):
+    """The hook grasp. On the lying scissors, the hand above the rings with its palm vertical,
+    facing the top half's ring (body -y), fingers pointing down, little finger towards the blades:
+    index, middle and ring tips 16 mm apart along the bottom half's ring hole (body x
+    -0.094..-0.062), thumb tip in the top half's ring. From 5 mm to 35 mm of lift the three fingers
+    push through the hole, tips 24 mm below the ring's plane: the ring then hangs on three fingers
+    spread over 32 mm, which hold it against pitching as well as against falling (the hole is 5 mm
+    wider than a finger). The turn's roll stands the scissors upright with that ring below the
+    thumb's. The thumb opens and closes them, by palmar abduction: the rings part along the palm's
+    normal."""
+    obj = kit.load_object("scissors", 1.0)
+    T_end = 8.0 if duration is None else float(duration)
+    k = T_end / 8.0
+    script = _script(kit, obj, T_end, roll, ring_x=-0.078)
+    p_rest = script.p_rest
+    t = kit.frames(T_end, rate_hz)
+    p_o, R_o, theta = script.state(t)
+    g, b, b_p, grid, thumb = _hook_solution(kit, obj, script, verbose)
 
     n = len(t)
     wR, wp, q = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 20))
@@ -252,8 +268,6 @@ def _hook_grasp(kit, duration, rate_hz, verbose, roll):
     p_bw = (1 - h)[:, None] * (g.p - p_rest) + h[:, None] * (b_p - p_rest)
     wR[post], wp[post] = kit.held(R_o[post], p_o[post], R_bw[post], p_bw[post])
     q[post] = (1 - h[post])[:, None] * g.q + h[post][:, None] * b.q
-    grid, thumb = _thumb_over_opening(kit, obj, fld, script, b.R, b_p, b.q, top_local, verbose, table=False,
-                                      w_pen=50.0, n=27)
     for j in range(4):
         q[post, j] = (1 - h[post]) * g.q[j] + h[post] * np.interp(theta[post], grid, thumb[:, j])
     m = kit.motion("scissors", t, wR, wp, q, p_o, R_o, theta, script, obj, post, (4, *HOOK_TIPS),
