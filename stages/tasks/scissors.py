@@ -195,6 +195,18 @@ def _thumb_over_opening(kit, obj, fld, script, R_w, p_w, q0, top_local, verbose:
 HOOK_TIPS = {8: -0.094, 12: -0.078, 16: -0.062}  # [m] body x of the index, middle, ring tips in the ring
 
 
+def _approach(kit, t, script, g):
+    """Wrist and joint arrays over ``t`` with the approach filled in (down onto the grasp ``g``
+    from 8 cm above, before the pickup) and the frames from the pickup on (``post``) to fill."""
+    n = len(t)
+    k = script.duration / 8.0
+    wR, wp, q = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 20))
+    pre = t < script.t_pick
+    wR[pre], wp[pre], q[pre] = kit.approach(t[pre], 0.3 * k, script.t_pick - 0.2 * k, g.R, g.p, g.q, g.q,
+                                            np.array([0.0, 0.0, 0.08]), 0.0)
+    return wR, wp, q, ~pre
+
+
 _HOOK_SOLUTIONS: dict = {}  # the hook grasp's IK (20 s), solved once per process: it depends on nothing given
 
 
@@ -249,19 +261,13 @@ def _hook_grasp(kit, duration, rate_hz, verbose, roll):
     normal."""
     obj = kit.load_object("scissors", 1.0)
     T_end = 8.0 if duration is None else float(duration)
-    k = T_end / 8.0
     script = _script(kit, obj, T_end, roll, ring_x=-0.078)
     p_rest = script.p_rest
     t = kit.frames(T_end, rate_hz)
     p_o, R_o, theta = script.state(t)
     g, b, b_p, grid, thumb = _hook_solution(kit, obj, script, verbose)
 
-    n = len(t)
-    wR, wp, q = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 20))
-    pre = t < script.t_pick
-    wR[pre], wp[pre], q[pre] = kit.approach(t[pre], 0.3 * k, script.t_pick - 0.2 * k, g.R, g.p, g.q, g.q,
-                                            np.array([0.0, 0.0, 0.08]), 0.0)
-    post = ~pre
+    wR, wp, q, post = _approach(kit, t, script, g)
     # how far through the ring, by how high it is: only once clear of the table
     h = kit.minjerk((p_o[:, 2] - p_rest[2] - 0.005) / 0.030)
     R_bw = kit.slerp(g.R, b.R, h)
@@ -290,7 +296,6 @@ def _tip_grasp(kit, duration, rate_hz, verbose, roll):
     obj = kit.load_object("scissors", 1.0)
     fld = kit.ObjectField(obj)
     T_end = 8.0 if duration is None else float(duration)
-    k = T_end / 8.0
     ring_x = -0.082
     top_local = np.array([ring_x, -0.022, 0.003])     # thumb tip in the top half's ring hole (top frame)
     bot_local = np.array([ring_x, 0.022, 0.0005])     # middle tip in the bottom half's ring hole
@@ -313,12 +318,7 @@ def _tip_grasp(kit, duration, rate_hz, verbose, roll):
     R_bw = g.R
     p_bw = g.p - p_rest
 
-    n = len(t)
-    wR, wp, q = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 20))
-    pre = t < script.t_pick
-    wR[pre], wp[pre], q[pre] = kit.approach(t[pre], 0.3 * k, script.t_pick - 0.2 * k, g.R, g.p, g.q, g.q,
-                                            np.array([0.0, 0.0, 0.08]), 0.0)
-    post = ~pre
+    wR, wp, q, post = _approach(kit, t, script, g)
     wR[post], wp[post] = kit.held(R_o[post], p_o[post], R_bw, p_bw)
     q[post] = g.q
     grid, thumb = _thumb_over_opening(kit, obj, fld, script, g.R, g.p, g.q, top_local, verbose, table=True)
