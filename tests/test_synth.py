@@ -185,7 +185,8 @@ def test_scissors_task_spec(scissors):
     # half's (ring centre (-0.078, +-0.022), inner semi-axes 0.036 x 0.0105, 8 mm thick, in the part
     # frame): every contacting tip inside its hole at the pickup; once lifted the three fingers pass
     # through the bottom ring (DIP inside the hole, tip below the ring's underside, z < -8 mm, by
-    # more than a finger radius) and curl under its near band (tip towards the palm, y < 0.022)
+    # more than a finger radius), the tips no further towards the far band than the hole's centre
+    # line (y < 0.022)
     grasped = m.contact[:, 4]
     pick = int(np.flatnonzero(grasped)[0])
     pp, pq = obj.part_poses(m.object_pos, m.object_quat, theta)
@@ -263,8 +264,8 @@ def test_contacts_and_penetration_against_exact_meshes(motion):
 
 def test_object_follows_the_grasp(motion):
     """Once the object is 4 cm up the wrist is rigid in the (root) object frame (the scissors' hook
-    grasp settles the wrist 17 mm towards them as the fingers pass through the ring, over the first
-    35 mm of the lift)."""
+    grasp moves the wrist 11 mm down as the fingers push through the ring, over the first 35 mm of
+    the lift)."""
     post = motion.contact.any(axis=1) & (motion.object_pos[:, 2] > motion.obj.rest_height + 0.04)
     R_o = quat_to_mat(motion.object_quat[post])
     rel_R = np.einsum("nji,njk->nik", R_o, motion.wrist_R[post])

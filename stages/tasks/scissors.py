@@ -144,7 +144,7 @@ def synth_motion(kit, duration: float | None = None, rate_hz: float = 30.0, verb
 
     ``hook`` = 1 (the default): the hook grasp (`_hook_grasp`): index, middle and ring fingers dip
     into the bottom half's large ring, thumb into the top half's; once lifted the three fingers
-    pass through the ring and curl under its near band, and the turn rolls the scissors upright
+    push through the ring, and the turn rolls the scissors upright
     (``roll`` [rad] about the blade axis, body +x; -pi/2 puts the finger ring below the thumb's),
     so the ring hangs on three fingers spread along the handle. ``hook`` = 0: the earlier
     fingertip grasp (`_tip_grasp`), thumb and middle tips pointing down into the rings, which a
@@ -207,7 +207,8 @@ def _approach(kit, t, script, g):
     return wR, wp, q, ~pre
 
 
-_HOOK_SOLUTIONS: dict = {}  # the hook grasp's IK (20 s), solved once per process: it depends on nothing given
+# the hook grasp's IK (20 s), solved once per process: it depends only on the rest pose and the opening
+_HOOK_SOLUTIONS: dict = {}
 
 
 def _hook_solution(kit, obj, script, verbose: bool):
