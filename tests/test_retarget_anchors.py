@@ -1,5 +1,6 @@
-"""Fingertip depth anchors (stages/retarget/anchors.py) and the depth term (problem.DepthTask):
-closed forms, finite differences, and smoothing that leaves a moving object's points unchanged."""
+"""Fingertip depth and wall anchors (stages/retarget/anchors.py) and the depth term
+(problem.DepthTask): closed forms, finite differences, and smoothing that leaves a moving object's
+points unchanged."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from test_retarget import SKEL, check_task_jacobian, keypoint_linearization, ske
 from stages.common.keypoints import OPENPOSE_NAMES
 from stages.common.models.hand_config import load_hand_config
 from stages.common.models.scene import build_scene
-from stages.retarget.anchors import ends_beyond, finger_ends, smooth_in_object_frame
+from stages.retarget.anchors import ends_beyond, finger_ends, smooth_in_object_frame, surface_normals, wall_anchors
 from stages.retarget.model import SceneModel
 from stages.retarget.problem import DepthTask
 
@@ -99,6 +100,7 @@ def test_pair_settings_come_from_the_hand_yaml_and_bad_ones_are_one_line(tmp_pat
 
     leap = load_hand_config("leap")
     assert retarget_config("scissors", leap).depth_weight == 300.0
+    assert retarget_config("scissors", leap).wall_weight == 300.0 and retarget_config("scissors", None).wall_weight == 0.0
     assert retarget_config("screwdriver", leap).depth_weight == 0.0
     assert retarget_config("scissors", leap, depth_weight=0.0, qp_solver=None).depth_weight == 0.0  # a command's option wins
     hand_dir = tmp_path / "skel"
@@ -111,3 +113,39 @@ def test_pair_settings_come_from_the_hand_yaml_and_bad_ones_are_one_line(tmp_pat
     yaml.write_text(text.replace("tip_sites: pad", "tip_sites: middle"))
     with pytest.raises(InputError, match=r"tip_sites.*expected one of end, pad"):
         load_hand_config(yaml)
+
+
+def test_wall_anchors_put_the_tip_one_robot_radius_off_the_wall_it_meets_from_the_side(skeleton):
+    """The skeleton scene's box (half sizes 0.04, 0.03, 0.02 at z = 0.02, turned 30 degrees about
+    z): an end sphere beside its +x face, the bone pointing down, is anchored at the face point plus
+    the radius along the face normal and along the bone; one above the top face (normal along the
+    bone) is no side contact, nor is an inactive one."""
+    _, sm = skeleton
+    import mujoco
+
+    a = np.radians(30.0)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    objq = np.array([[0.01, -0.02, 0.02, np.cos(a / 2), 0, 0, np.sin(a / 2)]])
+    K = len(sm.keypoint_names)
+    r = np.full(K, 0.007)
+    down = np.tile([0.0, 0.0, -1.0], (1, K, 1))
+    centre_local = np.array([0.04 + 0.011, 0.005, 0.01])   # 11 mm off the +x face, inside its span
+    ends = np.zeros((1, K, 3))
+    ends[0, :] = objq[0, :3] + R @ centre_local + r[0] * down[0, 0]   # the sphere centre is r behind the end
+    ends[0, 1] = objq[0, :3] + R @ np.array([0.0, 0.0, 0.02 + 0.011]) + r[0] * down[0, 0]  # above the top face
+    tips = np.zeros(K, bool)
+    tips[[0, 1, 2]] = True
+    active = np.ones((1, K), bool)
+    active[0, 2] = False
+    pts, nrm, side = wall_anchors(sm, ends, objq, None, down, tips, r, active, sigma=0.0)
+    n = R @ np.array([1.0, 0.0, 0.0])
+    wall = objq[0, :3] + R @ np.array([0.04, 0.005, 0.01])
+    np.testing.assert_allclose(nrm[0, 0], n, atol=1e-6)
+    np.testing.assert_allclose(pts[0, 0], wall + r[0] * n + r[0] * down[0, 0], atol=1e-6)
+    assert side[0].tolist()[:3] == [True, False, False] and not side[0, 3:].any()
+    # the normal is the distance's gradient: against the box's own face normal at another point
+    sm.set_object(objq[0, :3], objq[0, 3:], None)
+    mujoco.mj_kinematics(sm.m, sm.d)
+    sd, n2 = surface_normals(sm, (objq[0, :3] + R @ np.array([0.0, -0.03 - 0.004, 0.0]))[None], 0.1)
+    assert sd[0] == pytest.approx(0.004, abs=1e-6)
+    np.testing.assert_allclose(n2[0], R @ np.array([0.0, -1.0, 0.0]), atol=1e-6)

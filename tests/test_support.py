@@ -133,3 +133,19 @@ def test_a_good_episode_below_zero_below_ends_the_support_and_failures_bring_it_
     c.zero_below = 0.0
     assert np.asarray(support.update_level(np.array([0.01]), done[:1], ~done[:1], np.ones(1), np.zeros(1), c))[0] \
         == pytest.approx(0.0085)
+
+
+def test_pickup_gate_lets_only_episodes_through_the_pickup_lower_the_level():
+    c = load_config("scissors", "leap").support  # the recipe gates the fade on the pickup
+    assert c.pickup_gate
+    lv = np.full(4, 0.2)
+    done = np.ones(4, bool)
+    early = np.array([False, False, True, True])
+    through = np.array([True, False, True, False])  # started at or before the pickup?
+    new = np.asarray(support.update_level(lv, done, early, np.ones(4), np.zeros(4), c, through))
+    up = 0.2 * (1 + c.up_scale) + c.up
+    # a good late start keeps the level; failures raise it wherever they started
+    np.testing.assert_allclose(new, [0.2 * (1 - c.down), 0.2, up, up], rtol=1e-6)
+    c.pickup_gate = False
+    new = np.asarray(support.update_level(lv, done, early, np.ones(4), np.zeros(4), c, through))
+    np.testing.assert_allclose(new[:2], 0.2 * (1 - c.down), rtol=1e-6)

@@ -183,7 +183,8 @@ def test_scissors_task_spec(scissors):
     assert theta.max() <= obj.hinge.range[1] and theta.min() >= obj.hinge.range[0]
     # the hook grasp: thumb in the top half's ring, index, middle and ring fingers in the bottom
     # half's (ring centre (-0.078, +-0.022), inner semi-axes 0.036 x 0.0105, 8 mm thick, in the part
-    # frame): every contacting tip inside its hole at the pickup; once lifted the three fingers pass
+    # frame): every contacting tip inside its hole at the pickup, the thumb 6 mm deep and towards
+    # the pivot (the pinch across the rings); once lifted and turned the three fingers pass
     # through the bottom ring (DIP inside the hole, tip below the ring's underside, z < -8 mm, by
     # more than a finger radius), the tips no further towards the far band than the hole's centre
     # line (y < 0.022)
@@ -201,9 +202,12 @@ def test_scissors_task_spec(scissors):
     thumb = local(4, 1)[grasped]
     assert in_hole(thumb, -0.022).all() and np.abs(thumb[:, 2]).max() < 0.012
     assert set(np.flatnonzero(m.contact[pick])) == {4, 8, 12, 16}
+    # the pinch: the thumb's pad (8 mm) within 1 mm of the wall nearer the pivot (y = -0.0115)
+    assert local(4, 1)[pick, 2] < 0.003 and abs(-0.0115 - local(4, 1)[pick, 1] - 0.008) < 0.001
+    through = lifted & (m.t >= m.script.t_turn[1])
     for tip in (8, 12, 16):
         assert in_hole(local(tip, 0)[pick], 0.022) and abs(local(tip, 0)[pick, 2]) < 0.012
-        dip, end = local(tip - 1, 0)[lifted], local(tip, 0)[lifted]
+        dip, end = local(tip - 1, 0)[through], local(tip, 0)[through]
         assert in_hole(dip, 0.022).all()
         assert end[:, 2].max() < -0.008 - 0.008 and end[:, 1].max() < 0.022
     # three fingers spread along the handle: the outer two tips >= 25 mm apart along body x
@@ -263,10 +267,11 @@ def test_contacts_and_penetration_against_exact_meshes(motion):
 
 
 def test_object_follows_the_grasp(motion):
-    """Once the object is 4 cm up the wrist is rigid in the (root) object frame (the scissors' hook
-    grasp moves the wrist 11 mm down as the fingers push through the ring, over the first 35 mm of
-    the lift)."""
-    post = motion.contact.any(axis=1) & (motion.object_pos[:, 2] > motion.obj.rest_height + 0.04)
+    """Once the object is 4 cm up and turned the wrist is rigid in the (root) object frame (the
+    scissors' hook grasp moves the wrist 11 mm down as the fingers push through the ring, over the
+    turn's second half)."""
+    post = (motion.contact.any(axis=1) & (motion.object_pos[:, 2] > motion.obj.rest_height + 0.04)
+            & (motion.t >= motion.script.t_turn[1]))
     R_o = quat_to_mat(motion.object_quat[post])
     rel_R = np.einsum("nji,njk->nik", R_o, motion.wrist_R[post])
     rel_p = np.einsum("nji,nj->ni", R_o, motion.wrist_p[post] - motion.object_pos[post])

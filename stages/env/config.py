@@ -108,9 +108,10 @@ def default_config(task: str, hand: str | Path) -> ConfigDict:
     # every substep by a per-env level that fades as its episodes succeed; a training aid (evaluation
     # and deployment run without). down: decay factor per fully covered good episode; per failure
     # the level goes to level * (1 + up_scale) + up; a good episode below zero_below ends the
-    # support (level 0; 0: off)
+    # support (level 0; 0: off); pickup_gate: only episodes that started at or before the pickup
+    # lower the level
     c.support = ConfigDict(dict(enabled=False, adaptive=True, start=1.0, down=0.15, up=0.02, up_scale=0.0,
-                                zero_below=0.0, success_error=0.02))
+                                zero_below=0.0, success_error=0.02, pickup_gate=False))
     c.obs = ConfigDict(dict(pos_noise=0.002, rot_noise=0.02, joint_noise=0.02, max_lag=2))
     c.success = ConfigDict(dict(spec.success))  # the task's criterion (its module's env_success hooks)
     for where, over in (("env", he.overrides), (f"env.tasks.{task}", he.task_overrides)):

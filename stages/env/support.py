@@ -35,6 +35,15 @@ reach p ~ 0.87 to pass 0.02, where a policy trained for full gravity without sup
 practice most. A scale-free up-step (up small, up_scale ~ down) settles at about the same p at
 every level, so the level keeps falling wherever half the episodes succeed.
 
+Why a pickup gate (``pickup_gate``): a start after the pickup finds the object already in the
+hand, so its good episodes say nothing of the one thing only a grip can do, lift the object off
+the table. The scissors-leap hook chain (fresh, 28 M env steps,
+``benchmarks/results/train_link_scissors_leap_hook_chain1_nvidia_h200.json``) let them count:
+the level fell from 0.3 to 0.007 within 16 M env steps, held there by the good episodes of late
+starts, while no episode from the demo's start lifted the scissors (evaluation 0 %, every
+episode ended at step 71, as with no residual). With the gate only episodes that went through the
+pickup lower the level, so it fades as fast as the pickup is learned.
+
 Why the last step is to zero (``zero_below``): a small level is not a small help. The blend takes
 ``level`` of the velocity error out at every substep, a damping with a time constant of
 dt / level (0.2 s at 0.04 and 120 Hz) that stops a tool tipping in a two-finger pinch long after
@@ -85,12 +94,16 @@ def steady_sag(beta: float, g: float, dt: float) -> float:
     return (1.0 - beta) * g * dt * dt / (beta * beta)
 
 
-def update_level(level, done, early, covered, mean_error, cfg):
+def update_level(level, done, early, covered, mean_error, cfg, through_pickup=True):
     """The env's next support level after a step: moves only where the episode ended (``done``).
 
     early: ended by a termination before the demo's end; covered: fraction of the demo the
-    episode ran through (0..1); mean_error: its mean object keypoint error [m]."""
+    episode ran through (0..1); mean_error: its mean object keypoint error [m]; through_pickup:
+    the episode started at or before the reference's pickup. With ``cfg.pickup_gate`` only such
+    episodes lower the level (failures raise it wherever they start)."""
     good = done & ~early & (mean_error < cfg.success_error)
+    if cfg.get("pickup_gate", False):
+        good = good & through_pickup
     down = level * (1.0 - cfg.down) ** covered
     new = jnp.where(good, jnp.where(level < cfg.get("zero_below", 0.0), 0.0, down), level)
     new = jnp.where(done & early, level * (1.0 + cfg.up_scale) + cfg.up, new)

@@ -89,6 +89,8 @@ class TrackingEnv(Env):
         self.sys = mjx.put_model(m)
         self.ref = from_arrays(ref_arrays, ref_meta, L)
         self._T = self.ref.num_frames
+        # the reference's pickup frame (the support's pickup gate, support.update_level)
+        self._pickup_index = int(ref_meta.get("pickup_index", 0))
         qpos = np.asarray(ref_arrays["qpos"], np.float64)
         t = np.asarray(ref_arrays["t"], np.float64)
         act_qadr = np.array([m.jnt_qposadr[m.actuator_trnid[a, 0]] for a in range(m.nu)])
@@ -424,7 +426,9 @@ class TrackingEnv(Env):
         episode_error = info["episode_error"] + errs["object_keypoints"]
         if use_support and cfg.support.get("adaptive", True):
             covered = (i_next - info["start_index"]).astype(jnp.float32) / max(self._T - 1, 1)
-            level = support.update_level(level, done, early, covered, episode_error / step_count, cfg.support)
+            through_pickup = info["start_index"] <= self._pickup_index
+            level = support.update_level(level, done, early, covered, episode_error / step_count, cfg.support,
+                                         through_pickup)
 
         info.update(rng=rng, ref_index=i_next, step=step_count, counter=counter, last_action=a,
                     push_countdown=countdown, success_state=sstate, episode_error=episode_error)

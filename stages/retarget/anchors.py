@@ -98,3 +98,69 @@ def depth_anchors(model: SceneModel, human_keypoints: np.ndarray, human_keypoint
         sd = model.point_object_distances(ends[t, k], 0.0, 0.0)  # < 0 inside, 0 (the cap) outside
         ends[t, k] += np.minimum(sd, 0.0)[:, None] * dirs[t, k]
     return ends, dirs, tips
+
+
+def tip_radii(model: SceneModel, groups: list[np.ndarray]) -> np.ndarray:
+    """(K,) radius [m] of the collision geom nearest each keypoint's site on its body (a robot
+    fingertip's capsule), 0 where the keypoint's body has none; at the model's default pose."""
+    m, d = model.m, model.d
+    model.forward(model.default)
+    out = np.zeros(len(model.sites))
+    for k, (s, g) in enumerate(zip(model.sites, groups, strict=True)):
+        if len(g):
+            geoms = model.hand_geoms[g]
+            near = geoms[np.argmin(np.linalg.norm(d.geom_xpos[geoms] - d.site_xpos[s], axis=1))]
+            out[k] = float(m.geom_size[near, 0])
+    return out
+
+
+def surface_normals(model: SceneModel, points: np.ndarray, cap: float, h: float = 5e-4) -> tuple[np.ndarray, np.ndarray]:
+    """((P,) signed distance, (P, 3) unit outward normal) of ``points`` to the object's collision
+    geometry at the last kinematics: the distance's central-difference gradient (step ``h``)."""
+    sd = model.point_object_distances(points, 0.0, cap)
+    grad = np.zeros((len(points), 3))
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = h
+        grad[:, i] = (model.point_object_distances(points + e, 0.0, cap)
+                      - model.point_object_distances(points - e, 0.0, cap)) / (2 * h)
+    return sd, grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
+
+
+def wall_anchors(model: SceneModel, ends: np.ndarray, object_qpos: np.ndarray, object_joint: np.ndarray | None,
+                 dirs: np.ndarray, tips: np.ndarray, robot_radius: np.ndarray, active: np.ndarray, sigma: float,
+                 max_cos: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T, K, 3) anchor points, (T, K, 3) unit normals and (T, K) bool: where a contacting robot
+    fingertip, its end at the depth anchor ``ends`` (`depth_anchors`, distal direction ``dirs``),
+    would meet the object from the side (the surface normal nearest its end sphere, of radius
+    ``robot_radius``, within ``max_cos`` of perpendicular to the bone: a ring's wall, a handle's
+    side), the site's place when that sphere touches the surface: contact point + radius along the
+    normal + radius along the bone (the site is at the finger's end). The DepthTask on it asks for
+    the tip one radius off that wall along the normal and leaves it free across. Why: scaled up,
+    the human finger is wider than the robot's (16 mm at 2x against LEAP's 9.5 mm capsule), so a
+    tip placed where the scaled human finger is stands that much off the wall the human touches:
+    in a scissors ring, mid-hole or on the band instead of against the wall a pinch presses.
+    Anchors and normals are smoothed like `depth_anchors`'s."""
+    T, K = ends.shape[:2]
+    pts = np.zeros((T, K, 3))
+    nrm = np.zeros((T, K, 3))
+    side = np.zeros((T, K), bool)
+    k = np.nonzero(tips)[0]
+    r = robot_radius[k][:, None]
+    # every frame, not only the contacts': the smoothing below must not see gaps
+    for t in range(T) if len(k) else []:
+        model.set_object(object_qpos[t, :3], object_qpos[t, 3:7], None if object_joint is None else object_joint[t])
+        mujoco.mj_kinematics(model.m, model.d)
+        centre = ends[t, k] - r * dirs[t, k]
+        sd, n = surface_normals(model, centre, 0.1)
+        pts[t, k] = centre - sd[:, None] * n + r * n + r * dirs[t, k]
+        nrm[t, k] = n
+        side[t, k] = active[t, k] & (np.abs(np.einsum("ki,ki->k", n, dirs[t, k])) < max_cos) & (sd < 0.1)
+    if sigma > 0 and len(k) and side.any():
+        both = np.concatenate([pts[:, k], pts[:, k] + nrm[:, k]], axis=1)
+        sm = smooth_in_object_frame(model, both, object_qpos, object_joint, sigma,
+                                    np.concatenate([side[:, k], side[:, k]], axis=1))
+        pts[:, k] = sm[:, :len(k)]
+        u = sm[:, len(k):] - sm[:, :len(k)]
+        nrm[:, k] = u / np.maximum(np.linalg.norm(u, axis=2, keepdims=True), 1e-12)
+    return pts, nrm, side

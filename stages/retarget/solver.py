@@ -84,6 +84,9 @@ class RetargetConfig:
     depth_weight: float = 0.0            # a contacting fingertip site as deep along the human distal bone as
                                          # the human finger's end (anchors.py) [cost/m^2], on the contact
                                          # schedule; 0: off (a pair turns it on: hand.yaml retarget.<task>)
+    wall_weight: float = 0.0             # a contacting fingertip site one robot tip radius off the wall the
+                                         # human pad touches from the side, along its normal (anchors.
+                                         # wall_anchors) [cost/m^2]; 0: off (hand.yaml retarget.<task>)
     depth_smooth: float = 8.0            # the anchors smoothed in their object part's frame (Gaussian sigma
                                          # [frames]): the demo's keypoint noise, not the object's motion
     qp_solver: str = "osqp"              # qpsolvers backend ("daqp": dense active set, faster here)
@@ -297,7 +300,7 @@ class InteractionMeshRetargeter:
                     q_prev: np.ndarray | None, max_iter: int, contact_groups: list | None = None,
                     contact_scale: np.ndarray | None = None, mesh_weights: np.ndarray | None = None,
                     contact_targets: np.ndarray | None = None, contact_caps: np.ndarray | None = None,
-                    depth: DepthTask | None = None, q_prev2: np.ndarray | None = None,
+                    depth: DepthTask | list[DepthTask] | None = None, q_prev2: np.ndarray | None = None,
                     wrist_target: tuple | None = None) -> FrameResult:
         """``contact_groups``: per keypoint its robot hand-geom indices when the keypoint is in
         contact this frame, else None (no contact term when None or all None); ``contact_scale``
@@ -340,8 +343,8 @@ class InteractionMeshRetargeter:
             target = cfg.contact_target if contact_targets is None else np.asarray(contact_targets)[inc]
             contact = ContactTask([contact_groups[i] for i in inc], wk, target, caps, cfg.contact_softmin)
             tasks.append(contact)
-        if depth is not None:
-            tasks.append(depth)
+        if depth is not None:  # one task or a list (the depth and wall terms)
+            tasks.extend(depth if isinstance(depth, list) else [depth])
         boxes = [self.joint_limit, TrustRegion(self.radius)]
         if q_prev is not None:
             boxes.append(VelocityLimit(q_prev, self.vmax, self.dt))
@@ -435,7 +438,7 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
     ``object_keypoints`` (T, 50, 3), ``human_keypoints`` (T, K, 3) in keypoint-map order, and
     ``human_keypoints21`` (T, 21, 3) (for the first frame's wrist frame); all already scaled by
     the object scale ``scale`` (which scales the human finger radius and the contact thresholds)."""
-    from .anchors import depth_anchors, ends_beyond
+    from .anchors import depth_anchors, ends_beyond, tip_radii, wall_anchors
     from .contact import approach_progress, contact_flags, contact_groups, human_gaps, release_weights, smoothstep
     from .mesh import smoothed_adjacency
 
@@ -472,7 +475,7 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
     # fingertip depth (anchors.py): each contacting tip as deep along the human distal bone as the
     # human finger's end, on the contact schedule; approached as the contact is, from where the tip
     # was when the window opened
-    if cfg.depth_weight > 0:
+    if cfg.depth_weight > 0 or cfg.wall_weight > 0:
         anchors, anchor_dirs, tips = depth_anchors(model, human_keypoints, human_keypoints21, object_qpos, object_joint,
                                                    ends_beyond(hand, cfg.human_finger_radius * scale), cfg.depth_smooth,
                                                    active)
@@ -480,6 +483,17 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
         anchors = anchor_dirs = None
         tips = np.zeros(K, bool)
     depth_w = cfg.depth_weight * np.where(active & tips[None], scale_k, 0.0)
+    # fingertip walls (anchors.wall_anchors): a tip the human pad touches from the side kept one
+    # robot tip radius off that wall; on while a majority of the 17 frames around say side contact
+    walls = wall_dirs = None
+    wall_w = np.zeros((T, K))
+    if cfg.wall_weight > 0:
+        from scipy.ndimage import uniform_filter1d
+
+        walls, wall_dirs, side = wall_anchors(model, anchors, object_qpos, object_joint, anchor_dirs, tips,
+                                              tip_radii(model, groups), active, cfg.depth_smooth)
+        side = uniform_filter1d(side.astype(float), 17, axis=0, mode="nearest") > 0.5
+        wall_w = cfg.wall_weight * np.where(active & side & tips[None], scale_k, 0.0)
     # a contact held from the first frame has no onset to approach, but its anchor is approached all
     # the same, from the first frame's solution (else the palm jumped at 11 rad/s over the first
     # frames to reach it: WUJI's scissors slice)
@@ -488,7 +502,9 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
     ramp = smoothstep(np.arange(1, T) / float(cfg.contact_lead + cfg.contact_ramp))
     depth_progress[1:, held] = np.minimum(progress_k[1:, held], ramp[:, None])
     depth_w[0, held] = 0.0
+    wall_w[0, held] = 0.0
     anchor_from = np.zeros((K, 3))
+    wall_from = np.zeros((K, 3))
     start_gap = np.full(K, np.nan)
     has_geoms = np.array([len(g) > 0 for g in groups])
     frames = range(T) if progress is None else progress(range(T))
@@ -503,14 +519,21 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
             start_gap[opens] = solver.contact_distances(q_prev, [groups[k] for k in np.nonzero(opens)[0]])
             if anchors is not None:
                 anchor_from[opens] = kps[-1][opens] - anchors[t, opens]
+            if walls is not None:
+                wall_from[opens] = kps[-1][opens] - walls[t, opens]
         if t == 1 and held.any() and anchors is not None:
             anchor_from[held] = kps[-1][held] - anchors[t, held]
+            if walls is not None:
+                wall_from[held] = kps[-1][held] - walls[t, held]
         start_gap[~active[t] | (progress_k[t] >= 1.0)] = np.nan
         anchor_from[~active[t] | (depth_progress[t] >= 1.0)] = 0.0
-        depth = None
+        wall_from[~active[t] | (depth_progress[t] >= 1.0)] = 0.0
+        depth = []
+        lead = (1.0 - np.minimum(depth_progress[t], 1.0))[:, None]
         if depth_w[t].any():
-            depth = DepthTask(anchors[t] + (1.0 - np.minimum(depth_progress[t], 1.0))[:, None] * anchor_from,
-                              anchor_dirs[t], depth_w[t])
+            depth.append(DepthTask(anchors[t] + lead * anchor_from, anchor_dirs[t], depth_w[t]))
+        if wall_w[t].any():
+            depth.append(DepthTask(walls[t] + lead * wall_from, wall_dirs[t], wall_w[t]))
         targets = np.where(np.isnan(start_gap), cfg.contact_target,
                            cfg.contact_target + (start_gap - cfg.contact_target) * (1.0 - progress_k[t]))
         # while approaching, the term reaches out to where the finger started (else a finger beyond

@@ -226,12 +226,25 @@ def _hook_solution(kit, obj, script, verbose: bool):
     q_ref = np.array([0.3, 0.6, 0.3, 0.3] + [0.0, 0.3, 0.3, 0.2] * 3 + [0.2, 0.3, 0.3, 0.2])
     top_local = np.array([-0.085, -0.022, 0.004])   # thumb tip in the top half's ring hole (top frame)
     down = np.array([0.0, 0.0, -1.0])
-    targets = ik.Targets(
-        points=[(4, p_rest + top_local, 1.0)] + [(tip, p_rest + [x, 0.022, 0.0005], 1.0) for tip, x in HOOK_TIPS.items()],
-        directions=[(tip - 1, tip, down, 0.01) for tip in HOOK_TIPS] + [(3, 4, down, 0.005)],
-    )
-    g = ik.solve(targets, ik.Scene(fld, p_rest, I, 0.0), R_ref, p_rest + np.array([-0.08, 0.03, 0.17]), q_ref,
-                 free_wrist=True, R_ref=R_ref, q_ref=q_ref, max_nfev=400)
+    # the pickup is a pinch across the closed rings (nothing else can lift them off the table):
+    # the thumb 6 mm deep in its ring against the wall nearer the pivot, the three fingertips
+    # against the bottom ring's such wall, so that closing the grip presses the rings together,
+    # which the closed hinge's limit reacts (README "The hook grasp's pickup")
+    pinch_top = np.array([-0.085, -0.0195, 0.0015])
+    lying = ik.Scene(fld, p_rest, I, 0.0)
+
+    def lying_grasp(thumb_at, thumb_w):
+        targets = ik.Targets(
+            points=[(4, p_rest + thumb_at, thumb_w)] + [(tip, p_rest + [x, 0.022, 0.0005], 1.0) for tip, x in HOOK_TIPS.items()],
+            directions=[(tip - 1, tip, down, 0.01) for tip in HOOK_TIPS] + [(3, 4, down, 0.005)],
+        )
+        return ik.solve(targets, lying, R_ref, p_rest + np.array([-0.08, 0.03, 0.17]), q_ref,
+                        free_wrist=True, R_ref=R_ref, q_ref=q_ref, max_nfev=400)
+
+    g = lying_grasp(pinch_top, 3.0)
+    # the through pose is solved from the thumb's shallower lying pose: from the pinch's the fingers
+    # stay curled above the hole (tips 18 mm short of their targets)
+    seed = lying_grasp(top_local, 1.0)
     # the fingers through the ring, solved with the scissors 0.1 m up (no table beneath): tips
     # 24 mm below the ring's plane, DIPs at its mid-plane
     up = np.array([0.0, 0.0, 0.10])
@@ -241,8 +254,8 @@ def _hook_solution(kit, obj, script, verbose: bool):
         + [(4, p_rest + up + top_local, 1.0)],
         directions=[(3, 4, down, 0.005)],
     )
-    b = ik.solve(through, ik.Scene(fld, p_rest + up, I, 0.0), g.R, g.p + up, g.q, free_wrist=True, R_ref=g.R,
-                 q_ref=g.q, w_ref=0.001, w_pen=50.0, max_nfev=600)
+    b = ik.solve(through, ik.Scene(fld, p_rest + up, I, 0.0), seed.R, seed.p + up, seed.q, free_wrist=True,
+                 R_ref=seed.R, q_ref=seed.q, w_ref=0.001, w_pen=50.0, max_nfev=600)
     b_p = b.p - up
     grid, thumb = _thumb_over_opening(kit, obj, fld, script, b.R, b_p, b.q, top_local, verbose, table=False,
                                       w_pen=50.0, n=27)
@@ -269,8 +282,10 @@ def _hook_grasp(kit, duration, rate_hz, verbose, roll):
     g, b, b_p, grid, thumb = _hook_solution(kit, obj, script, verbose)
 
     wR, wp, q, post = _approach(kit, t, script, g)
-    # how far through the ring, by how high it is: only once clear of the table
-    h = kit.minjerk((p_o[:, 2] - p_rest[2] - 0.005) / 0.030)
+    # how far through the ring: while the turn rolls the scissors upright (its second half), so
+    # that the pinch carries them only until the ring hangs on the fingers, and the fingers slide
+    # through it across its weight, not against it
+    h = kit.minjerk((kit.minjerk((t - script.t_turn[0]) / (script.t_turn[1] - script.t_turn[0])) - 0.5) / 0.4)
     R_bw = kit.slerp(g.R, b.R, h)
     p_bw = (1 - h)[:, None] * (g.p - p_rest) + h[:, None] * (b_p - p_rest)
     wR[post], wp[post] = kit.held(R_o[post], p_o[post], R_bw[post], p_bw[post])
