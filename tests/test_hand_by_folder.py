@@ -71,9 +71,10 @@ def test_check_passes_and_the_scene_and_reference_are_the_folders_hand(run):
     err = np.linalg.norm(ref.data["robot_keypoints"] - ref.data["human_keypoints"], axis=-1)
     if name == "skeleton":
         # built like the demo's human hand (bones within 2 mm): the robot keypoints follow the
-        # human ones within a few millimetres (median 7.3 mm, at most 24.8 mm, on the scissors'
-        # hook grasp, whose fingers go into a ring with 2.5 mm to spare on each side)
-        assert np.median(err) < 0.009 and err.max() < 0.035
+        # human ones within a centimetre or two (median 15.7 mm, at most 40.1 mm, on the scissors'
+        # pinch pickup: the demo's middle PIP bends 1.66 rad there, past the skeleton's 1.6 rad
+        # range, so its whole hand sits lower and off; 7.3 and 24.8 mm before the pinch)
+        assert np.median(err) < 0.02 and err.max() < 0.05
     else:
         # a real hand on a human demo scaled by its object scale (2x): its fingertips follow the
         # human's within a few centimetres (the wrist, 95 mm behind the MCPs instead of 2 x 90 mm, most)

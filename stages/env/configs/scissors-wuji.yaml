@@ -20,6 +20,8 @@ support:
   # a good episode below 0.05 ends the support (level 0): the screwdriver-leap policy that ran 8 of
   # 8 episodes to the demo's end at its envs' level 0.04 ran none at 0.01 or 0 (support.py)
   zero_below: 0.05
+  # only episodes that lifted the scissors themselves lower the level (LEAP's scissors recipe)
+  pickup_gate: true
 # The support's gravity compensation fades with it, so gravity is full from the first step instead
 # of the fixed 130k-step ramp (which a 30-GPU-minute budget, ~36k steps per env, never finishes).
 curriculum:
