@@ -115,9 +115,13 @@ def main():
 @click.option("--depth-weight", type=float, default=None,
               help="Weight of the fingertip depth term [cost/m^2] (0: off; default: the hand.yaml's "
                    "retarget.<task>.depth_weight, else 0).")
+@click.option("--wall-weight", type=float, default=None,
+              help="Weight of the fingertip wall term [cost/m^2] (0: off; default: the hand.yaml's "
+                   "retarget.<task>.wall_weight, else 0).")
 @force_option
 @run_cli
-def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_solver, depth_weight, force):
+def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_solver, depth_weight, wall_weight,
+            force):
     """Retarget DEMO (a demo MCAP with /hand/keypoints, e.g. from regrind-triangulate) into a
     reference NPZ (schema `reference`): the demo resampled to the reference rate (120 Hz) and scaled by the hand's
     object_scale, scene qpos per frame (wrist xyz [m] and rotations [rad], hand joints [rad],
@@ -128,12 +132,14 @@ def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_s
     check_output(out, force, ".npz", inputs=[demo] + ([scene_path] if scene_path else []), kind=KIND)
     if frames is not None and frames < 1:
         raise InputError(None, "--frames", f"must be >= 1, got {frames}")
-    if depth_weight is not None and not depth_weight >= 0:
-        raise InputError(None, "--depth-weight", f"must be >= 0, got {depth_weight}")
+    for name, w in (("--depth-weight", depth_weight), ("--wall-weight", wall_weight)):
+        if w is not None and not w >= 0:
+            raise InputError(None, name, f"must be >= 0, got {w}")
     if scene_path is not None and not Path(scene_path).is_file():
         raise InputError(scene_path, "--scene", "does not exist or is not a file (a scene MJCF .xml)")
     arrays, meta, res, cfgd = retarget_demo(demo, task, hand_name, method, frames, scene_path,
-                                            overrides={"qp_solver": qp_solver, "depth_weight": depth_weight})
+                                            overrides={"qp_solver": qp_solver, "depth_weight": depth_weight,
+                                                       "wall_weight": wall_weight})
     config = {"task": task, "hand": hand_name, "method": method, "frames": frames, **cfgd}
     inputs = [demo] + ([scene_path] if scene_path else [])
     write_npz(out, KIND, arrays, provenance("retarget", config, inputs), meta, force=force)
