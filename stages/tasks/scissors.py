@@ -207,7 +207,7 @@ def _approach(kit, t, script, g):
     return wR, wp, q, ~pre
 
 
-# the hook grasp's IK (20 s), solved once per process: it depends only on the rest pose and the opening
+# the hook grasp's IK (about 30 s), solved once per process: it depends only on the rest pose and the opening
 _HOOK_SOLUTIONS: dict = {}
 
 
@@ -227,9 +227,11 @@ def _hook_solution(kit, obj, script, verbose: bool):
     top_local = np.array([-0.085, -0.022, 0.004])   # thumb tip in the top half's ring hole (top frame)
     down = np.array([0.0, 0.0, -1.0])
     # the pickup is a pinch across the closed rings (nothing else can lift them off the table):
-    # the thumb 6 mm deep in its ring against the wall nearer the pivot, the three fingertips
-    # against the bottom ring's such wall, so that closing the grip presses the rings together,
-    # which the closed hinge's limit reacts (README "The hook grasp's pickup")
+    # the thumb 6 mm deep in its ring against the wall nearer the pivot, across from the three
+    # fingertips in the bottom ring (a human finger fills that hole to 2.8 mm; the retarget's
+    # fingertip wall term puts a robot's against its wall nearer the pivot), so that closing the
+    # grip presses the rings together, which the closed hinge's limit reacts (README "Synthetic
+    # captures")
     pinch_top = np.array([-0.085, -0.0195, 0.0015])
     lying = ik.Scene(fld, p_rest, I, 0.0)
 
@@ -267,8 +269,9 @@ def _hook_grasp(kit, duration, rate_hz, verbose, roll):
     """The hook grasp. On the lying scissors, the hand above the rings with its palm vertical,
     facing the top half's ring (body -y), fingers pointing down, little finger towards the blades:
     index, middle and ring tips 16 mm apart along the bottom half's ring hole (body x
-    -0.094..-0.062), thumb tip in the top half's ring. From 5 mm to 35 mm of lift the three fingers
-    push through the hole, tips 24 mm below the ring's plane: the ring then hangs on three fingers
+    -0.094..-0.062), thumb tip 6 mm deep in the top half's ring against its wall nearer the
+    pivot (the pickup's pinch). Over the turn's second half the three fingers push through the
+    hole, tips 24 mm below the ring's plane: the ring then hangs on three fingers
     spread over 32 mm, which hold it against pitching as well as against falling (the hole is 5 mm
     wider than a finger). The turn's roll stands the scissors upright with that ring below the
     thumb's. The thumb opens and closes them, by palmar abduction: the rings part along the palm's
