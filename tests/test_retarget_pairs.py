@@ -135,9 +135,8 @@ def test_interaction_mesh_on_synthetic_demo(motions, task, hand):
     assert rows["no-depth"]["jerk_rms"] < 2.0 * ik["jerk_rms"]
     # the depth term pulls against the mesh and the rings' walls: more jerk than without it (LEAP
     # scissors 2,191 against 30 rad/s^3, where the depth ramps in over the slice's first frames),
-    # but well below the per-keypoint IK's chatter (measured 0.0000-0.22x the IK's) but on the
-    # scissors:
-    # With the pinch pickup the depth term alone reaches 2.5x the IK's on LEAP (3,071 rad/s^3), and
+    # but well below the per-keypoint IK's chatter (measured 0.0000-0.22x the IK's), except on the
+    # scissors. With the pinch pickup the depth term alone reaches 2.5x the IK's on LEAP (3,071 rad/s^3), and
     # the fingertip wall term (LEAP only) 13.7x (16,620): the tips are pulled onto the rings' walls
     # as the held contacts ramp in over the slice's first 48 frames, most of it at frames 40-45 where
     # the ramps end. Over the whole reference the wall term leaves the finger jerk as it is
