@@ -65,7 +65,29 @@ def retarget_demo(demo_path: str, task: str, hand_name: str, method: str, frames
                                 inp.scale)
     arrays = reference_arrays(res, inp, model, hand)
     meta = reference_meta(task, hand, method, inp, model, res, cfg, pickup, use, sha)
+    if cfg.hang_every > 0:
+        arrays, meta["hang_compensation"] = hang_compensation(model.m, arrays, meta, hand, cfg.hang_every, prog)
     return arrays, meta, res, asdict(cfg)
+
+
+def hang_compensation(m, arrays: dict, meta: dict, hand, every: int, prog=None) -> tuple[dict, dict]:
+    """The reference's hand moved to hold the hanging object at the demo's pose (hang.py), and the
+    meta record of its key frames (per key frame: the held object's error before and after, and
+    whether it was kept)."""
+    from .hang import HangConfig, compensate
+
+    sites = {k: meta[n] for k, n in (("fingertip_pos", "fingertip_sites"), ("robot_keypoints", "keypoint_sites"))
+             if k in arrays and meta.get(n)}
+    progress_fn = None if prog is None else (lambda it: progress(it, total=len(it), desc="hang compensation"))
+    cfg = HangConfig(every=every)
+    out, keys = compensate(m, arrays, int(meta["pickup_index"]), hand.palm_body, sites, cfg, progress=progress_fn)
+    record = {"every": every, "clearance_m": cfg.clearance, "max_error_m": cfg.max_error,
+              "key_frames": [{"frame": k.frame, "kept": k.kept,
+                              "error_before_m": round(k.error_before[0], 5),
+                              "error_before_deg": round(float(np.degrees(k.error_before[1])), 2),
+                              "error_after_m": round(k.error_after[0], 5),
+                              "error_after_deg": round(float(np.degrees(k.error_after[1])), 2)} for k in keys]}
+    return out, record
 
 
 MAX_WRIST_OBJECT_M = 1.0  # [m] a demo's wrist must come this close to the object (a hand manipulates it)

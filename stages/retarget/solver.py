@@ -87,6 +87,9 @@ class RetargetConfig:
     wall_weight: float = 0.0             # a contacting fingertip site one robot tip radius off the wall the
                                          # human pad touches from the side, along its normal (anchors.
                                          # wall_anchors) [cost/m^2]; 0: off (hand.yaml retarget.<task>)
+    hang_every: int = 0                  # after the lift, the hand moved to hold the object at the demo's
+                                         # pose where it physically hangs (hang.py), key frames every this
+                                         # many frames; 0: off (hand.yaml retarget.<task>)
     depth_smooth: float = 8.0            # the anchors smoothed in their object part's frame (Gaussian sigma
                                          # [frames]): the demo's keypoint noise, not the object's motion
     qp_solver: str = "osqp"              # qpsolvers backend ("daqp": dense active set, faster here)
