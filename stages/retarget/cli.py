@@ -140,10 +140,13 @@ def main():
 @click.option("--wall-weight", type=float, default=None,
               help="Weight of the fingertip wall term [cost/m^2] (0: off; default: the hand.yaml's "
                    "retarget.<task>.wall_weight, else 0).")
+@click.option("--hang-every", type=int, default=None,
+              help="Hang compensation's key-frame spacing [frames] (0: off; default: the hand.yaml's "
+                   "retarget.<task>.hang_every, else 0; README 'Holding the hanging object').")
 @force_option
 @run_cli
 def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_solver, depth_weight, wall_weight,
-            force):
+            hang_every, force):
     """Retarget DEMO (a demo MCAP with /hand/keypoints, e.g. from regrind-triangulate) into a
     reference NPZ (schema `reference`): the demo resampled to the reference rate (120 Hz) and scaled by the hand's
     object_scale, scene qpos per frame (wrist xyz [m] and rotations [rad], hand joints [rad],
@@ -157,11 +160,13 @@ def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_s
     for name, w in (("--depth-weight", depth_weight), ("--wall-weight", wall_weight)):
         if w is not None and not w >= 0:
             raise InputError(None, name, f"must be >= 0, got {w}")
+    if hang_every is not None and hang_every < 0:
+        raise InputError(None, "--hang-every", f"must be >= 0, got {hang_every}")
     if scene_path is not None and not Path(scene_path).is_file():
         raise InputError(scene_path, "--scene", "does not exist or is not a file (a scene MJCF .xml)")
     arrays, meta, res, cfgd = retarget_demo(demo, task, hand_name, method, frames, scene_path,
                                             overrides={"qp_solver": qp_solver, "depth_weight": depth_weight,
-                                                       "wall_weight": wall_weight})
+                                                       "wall_weight": wall_weight, "hang_every": hang_every})
     config = {"task": task, "hand": hand_name, "method": method, "frames": frames, **cfgd}
     inputs = [demo] + ([scene_path] if scene_path else [])
     write_npz(out, KIND, arrays, provenance("retarget", config, inputs), meta, force=force)
@@ -169,6 +174,12 @@ def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_s
     flagged = meta["flagged_frames"]
     click.echo(f"{out}: {T} frames, method {method}, max penetration {1e3 * float(arrays['max_penetration'].max()):.2f} mm, "
                f"pickup {meta['pickup_index']}, use {meta['use_index']}, {res.timers.total:.1f} s", err=True)
+    hang = meta.get("hang_compensation")
+    if hang:
+        kept = [k for k in hang["key_frames"] if k["kept"]]
+        held = (f", the held object {1e3 * min(k['error_after_m'] for k in kept):.1f}-"
+                f"{1e3 * max(k['error_after_m'] for k in kept):.1f} mm off the demo's pose") if kept else ""
+        click.echo(f"hang compensation: {len(kept)} of {len(hang['key_frames'])} key frames kept{held}", err=True)
     if flagged:
         shown = ", ".join(str(i) for i in flagged[:10]) + (" ..." if len(flagged) > 10 else "")
         click.echo(f"warning: {len(flagged)} flagged frame(s) (QP failed or penetration > 2 mm): {shown}", err=True)

@@ -74,12 +74,17 @@ def _object_error(d: mujoco.MjData, root: int, p_ref: np.ndarray, R_ref: np.ndar
     return float(np.linalg.norm(d.xpos[root] - p_ref)), _angle(d.xmat[root].reshape(3, 3), R_ref)
 
 
+def _score(err: tuple[float, float], length: float = 0.05) -> float:
+    """One number for a (position [m], angle [rad]) error: the angle as the arc at ``length``."""
+    return err[0] + length * err[1]
+
+
 def solve_key_frame(m: mujoco.MjModel, qpos: np.ndarray, act_q: np.ndarray, root: int, frame: int,
-                    cfg: HangConfig, seed: tuple[np.ndarray, np.ndarray] | None = None) -> KeyFrame:
+                    cfg: HangConfig) -> KeyFrame:
     """Hold the reference state ``qpos`` (its own targets, at rest) and correct the wrist until the
     held object's root body sits at its reference pose; ``act_q``: each actuator's qpos address
-    (the wrist's 6 first). ``seed``: a wrist-frame correction the hold starts from instead (a
-    neighbouring key frame's: where the reference's own grasp drops the object)."""
+    (the wrist's 6 first). A correction that leaves the object further off (it slid to another hang)
+    is retried at half its size, twice, from the state before it; then the search stops."""
     mount = mount_of(m)
     ref = mujoco.MjData(m)
     ref.qpos[:] = qpos
@@ -87,27 +92,34 @@ def solve_key_frame(m: mujoco.MjModel, qpos: np.ndarray, act_q: np.ndarray, root
     p_ref, R_ref = ref.xpos[root].copy(), ref.xmat[root].reshape(3, 3).copy()
     d = mujoco.MjData(m)
     d.qpos[:] = qpos
-    if seed is not None:
-        d.qpos[:WRIST] = corrected_wrist(qpos[None, :WRIST], seed[0][None], seed[1][None], mount)[0]
     ctrl = qpos[act_q].copy()
-    ctrl[:WRIST] = d.qpos[:WRIST]
     _ramp(m, d, ctrl, ctrl, cfg.settle_s)
-    before = _object_error(d, root, p_ref, R_ref)
+    before = err = _object_error(d, root, p_ref, R_ref)
+    trial = mujoco.MjData(m)
     for _ in range(cfg.iterations):
         p_o, R_o = d.xpos[root].copy(), d.xmat[root].reshape(3, 3).copy()
         p_w, R_w = chain_pose(d.qpos[:WRIST], mount)
         # the rigid motion taking the settled object to its reference pose, applied to the wrist
         dR = R_ref @ R_o.T
-        target = chain_qpos(p_ref + dR @ (p_w - p_o), dR @ R_w, mount)
-        new = ctrl.copy()
-        new[:WRIST] += nearest_angles(target, d.qpos[:WRIST]) - d.qpos[:WRIST]
-        _ramp(m, d, ctrl, new, cfg.move_s)
-        ctrl = new
-    after = _object_error(d, root, p_ref, R_ref)
+        dp = p_ref + dR @ (p_w - p_o) - p_w
+        rotvec = Rotation.from_matrix(dR).as_rotvec()
+        for frac in (1.0, 0.5, 0.25):
+            target = chain_qpos(p_w + frac * dp, Rotation.from_rotvec(frac * rotvec).as_matrix() @ R_w, mount)
+            new = ctrl.copy()
+            new[:WRIST] += nearest_angles(target, d.qpos[:WRIST]) - d.qpos[:WRIST]
+            mujoco.mj_copyData(trial, m, d)
+            _ramp(m, trial, ctrl, new, cfg.move_s)
+            trial_err = _object_error(trial, root, p_ref, R_ref)
+            if _score(trial_err) < _score(err):
+                break
+        else:
+            break  # no step of the three brought it nearer
+        d, trial = trial, d
+        ctrl, err = new, trial_err
     p0, R0 = chain_pose(qpos[:WRIST], mount)
     p1, R1 = chain_pose(ctrl[:WRIST], mount)
     correction = (R0.T @ (p1 - p0), R0.T @ R1)
-    return KeyFrame(frame, correction, before, after, bool(after[0] <= cfg.max_error))
+    return KeyFrame(frame, correction, before, err, bool(err[0] <= cfg.max_error))
 
 
 def key_frames(object_keypoints: np.ndarray, pickup: int, cfg: HangConfig) -> list[int]:
