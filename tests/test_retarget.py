@@ -416,6 +416,7 @@ def test_cli_bad_arguments_one_line_before_any_work(tmp_path):
              ([str(demo), "--frames", "0"], "field '--frames': must be >= 1"),
              ([str(demo), "--depth-weight", "-1"], "field '--depth-weight': must be >= 0"),
              ([str(demo), "--wall-weight", "-1"], "field '--wall-weight': must be >= 0"),
+             ([str(demo), "--hang-every", "-1"], "field '--hang-every': must be >= 0"),
              ([str(demo), "--scene", str(tmp_path / "none.xml")], "field '--scene'"),
              ([str(demo), "--scene", str(tmp_path / "bad.xml"), "--frames", "2"], "does not load in MuJoCo")]
     for extra, match in cases:
