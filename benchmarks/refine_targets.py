@@ -94,7 +94,9 @@ def main() -> None:
                "zero_residual_steps": len(zero),
                "refined_within_termination_to_step": start + kept,
                "refined_mean_error_until_then_mm": round(1e3 * float(err[:kept].mean()), 1) if kept else None,
-               "searched_to_step": start + len(err), "seconds": round(time.perf_counter() - t0, 1)}
+               "searched_to_step": start + len(err), "seconds": round(time.perf_counter() - t0, 1),
+               # per policy step from start_step: where along the demo the error is
+               "error_mm": [round(1e3 * float(e), 1) for e in err]}
         doc["pairs"][run.name] = row
         print(f"{run.name}: zero residual ends at step {len(zero)} (pickup {env.pickup_step}); the searched offsets keep "
               f"the object within {env.kp_term} m to step {start + kept} of {env.steps} "
