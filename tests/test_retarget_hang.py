@@ -106,11 +106,10 @@ def test_nearest_angles_keeps_the_rotation_and_the_branch():
     assert shifted[3:] == pytest.approx(near[3:] + [4 * np.pi, 0, -2 * np.pi], abs=1e-9)
 
 
-def test_on_for_leap_scissors_only():
+def test_off_by_default_and_on_by_option():
     from stages.common.models.hand_config import load_hand_config
     from stages.retarget.pipeline import retarget_config
 
     leap = load_hand_config("leap")
-    assert retarget_config("scissors", leap).hang_every == 24
-    assert retarget_config("screwdriver", leap).hang_every == 0 and retarget_config("scissors", None).hang_every == 0
-    assert retarget_config("scissors", leap, hang_every=0).hang_every == 0  # --hang-every 0
+    assert retarget_config("scissors", leap).hang_every == 0 and retarget_config("scissors", None).hang_every == 0
+    assert retarget_config("scissors", leap, hang_every=24).hang_every == 24  # --hang-every 24

@@ -85,10 +85,9 @@ object_density: {scissors: 620.0, screwdriver: 434.0}
 # finger radius (16 mm) short, on the rings' top faces, where nothing lifts them; the fingertip depth
 # term takes them as deep as the human fingers' ends (README "Retargeting", "Fingertip depth"); and
 # the human finger, scaled, is wider than LEAP's tip capsule, so the tips the human presses against
-# a ring's wall are kept a LEAP tip radius off that wall, where the pickup's pinch presses ("Fingertip walls");
-# and after the lift the hand is moved to where the rings, hanging on LEAP's thinner fingers, sit at the
-# demo's pose (README "Holding the hanging object")
-retarget: {scissors: {depth_weight: 300.0, wall_weight: 300.0, hang_every: 24}}
+# a ring's wall are kept a LEAP tip radius off that wall, where the pickup's pinch presses ("Fingertip walls")
+# (the hang compensation, `hang_every`, is not on: README "Holding the hanging object" says why)
+retarget: {scissors: {depth_weight: 300.0, wall_weight: 300.0}}
 
 # Tracking-env defaults of this hand (keys of stages/env/config.py default_config, checked there;
 # a pair's training recipe is stages/env/configs/<task>-leap.yaml, applied after these).
