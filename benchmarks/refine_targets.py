@@ -69,6 +69,39 @@ def refine(env: PlainEnv, start: int, knot: int, horizon: int, samples: int, ite
     return np.array(knots), np.array(errs)
 
 
+def feedforward(env: PlainEnv, start: int, knot: int, knots: np.ndarray) -> np.ndarray:
+    """The committed knots as per-frame target offsets (T, nu) [rad, m]: policy step p holds the
+    offset of `refine`'s interpolation and reads the reference at frame (p + 1) * decimation, as
+    the env does; frames between those are interpolated linearly, zero before ``start``."""
+    nu, dec = env.m.nu, env.dec
+    steps = np.arange(start, start + (len(knots) - 1) * knot)
+    j, s = (steps - start) // knot, (steps - start) % knot
+    w = ((s + 1) / knot)[:, None]
+    off = ((1 - w) * knots[j] + w * knots[np.minimum(j + 1, len(knots) - 1)]) * env.alpha
+    frames = np.minimum((steps + 1) * dec, env.T - 1)
+    out = np.zeros((env.T, nu))
+    for k in range(nu):
+        out[:, k] = np.interp(np.arange(env.T), np.r_[start * dec, frames], np.r_[0.0, off[:, k]],
+                              left=0.0, right=off[-1, k])
+    return out
+
+
+def write_feedforward(run: Path, out: Path, env: PlainEnv, start: int, knot: int, knots: np.ndarray, row: dict) -> None:
+    import json
+    import shutil
+
+    z = np.load(run / "reference.npz")
+    header = json.loads(str(z["__header__"]))
+    header["meta"]["target_offset"] = {"source": "benchmarks/refine_targets.py", "start_step": start, "knot": knot,
+                                       "refined_mean_error_mm": row["refined_mean_error_until_then_mm"]}
+    arrays = {k: z[k] for k in z.files if k != "__header__"}
+    arrays["target_offset"] = feedforward(env, start, knot, knots)
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copy(run / "scene.xml", out / "scene.xml")
+    np.savez(out / "reference.npz", __header__=np.asarray(json.dumps(header)), **arrays)
+    print(f"wrote {out / 'reference.npz'} (target_offset)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", type=Path)
@@ -78,6 +111,9 @@ def main() -> None:
     ap.add_argument("--iters", type=int, default=6)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=RESULTS / "refine_targets.json")
+    ap.add_argument("--reference-out", type=Path, default=None,
+                    help="a folder per run (DIR/<pair>/) for a copy of its reference and scene with the searched "
+                         "offsets as the reference's target_offset (an open-loop feedforward the env adds)")
     args = ap.parse_args()
     doc = {"benchmark": "receding-horizon open-loop target offsets, plain MuJoCo on the env's model",
            "machine": platform.machine(), "mujoco": mujoco.__version__, "settings": {
@@ -98,6 +134,8 @@ def main() -> None:
                # per policy step from start_step: where along the demo the error is
                "error_mm": [round(1e3 * float(e), 1) for e in err]}
         doc["pairs"][run.name] = row
+        if args.reference_out is not None:
+            write_feedforward(run, args.reference_out / run.name, env, start, args.knot, knots, row)
         print(f"{run.name}: zero residual ends at step {len(zero)} (pickup {env.pickup_step}); the searched offsets keep "
               f"the object within {env.kp_term} m to step {start + kept} of {env.steps} "
               f"({row['refined_mean_error_until_then_mm']} mm mean), {row['seconds']} s", flush=True)

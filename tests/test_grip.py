@@ -127,3 +127,43 @@ def test_env_and_deploy_add_the_same_squeeze(near_contact, tmp_path):
     env0 = make_env("screwdriver", "leap", scene_xml=scene, reference=ref, cfg=default_config("screwdriver", "leap"))
     np.testing.assert_allclose(np.asarray(env0.reference_targets(env0.ref_frame(20, aug.zero_offsets()))),
                                r.data["qpos"][20, io.act_qadr], atol=1e-6)
+
+
+def test_a_reference_feedforward_adds_to_the_targets_with_the_squeeze(near_contact, tmp_path):
+    """A reference's own target_offset (an open-loop feedforward, schema 1.2) reaches the env's and
+    deploy's targets as it is, and adds to a recipe's squeeze; a wrong shape is refused."""
+    from reference_helpers import write_still_reference
+
+    from stages.common import augmentation as aug
+    from stages.common.artifacts import provenance, read_npz, write_npz
+    from stages.common.policy_obs import TrackingIO
+    from stages.env.config import default_config
+    from stages.env.factory import make_env
+
+    m, q, tip, handle, bodies, sites = near_contact
+    sc = build_scene("screwdriver", "leap", visual=False)
+    scene, still, ref = tmp_path / "scene.xml", tmp_path / "still.npz", tmp_path / "reference.npz"
+    sc.write(scene)
+    sites_all = [k.site for k in sc.cfg.keypoints]
+    contact = np.zeros((40, len(sites_all)), bool)
+    contact[10:, sites_all.index("if_tip")] = True
+    write_still_reference(still, sc, T=40, qpos=q, contact_mask=contact, lift=0.0)
+    r = read_npz(still)
+    ff = np.outer(np.linspace(0.0, 1.0, 40), np.linspace(-0.02, 0.03, m.nu))
+    write_npz(ref, "reference", {**r.data, "target_offset": ff}, provenance("test"), r.meta)
+    r = read_npz(ref)
+    cfg = default_config("screwdriver", "leap")
+    env = make_env("screwdriver", "leap", scene_xml=scene, reference=ref, cfg=cfg)
+    io = TrackingIO.from_config(env.mj_model, r.data["qpos"], cfg.to_dict(),
+                                grip.reference_target_offsets(env.mj_model, r.data, r.meta, cfg.action))
+    for i in (0, 20, 39):
+        got = np.asarray(env.reference_targets(env.ref_frame(i, aug.zero_offsets())))
+        np.testing.assert_allclose(got, r.data["qpos"][i, io.act_qadr] + ff[i], atol=1e-6)
+        np.testing.assert_allclose(io.reference_targets(i), got, atol=1e-6)
+    cfg.action.squeeze = 0.002
+    squeeze = grip.reference_target_offsets(env.mj_model, {k: v for k, v in r.data.items() if k != "target_offset"},
+                                            r.meta, cfg.action)
+    both = grip.reference_target_offsets(env.mj_model, r.data, r.meta, cfg.action)
+    np.testing.assert_allclose(both, squeeze + ff, atol=1e-12)
+    with pytest.raises(ValueError, match="target_offset has shape"):
+        grip.reference_target_offsets(env.mj_model, {**r.data, "target_offset": ff[:, :3]}, r.meta, cfg.action)

@@ -104,12 +104,21 @@ def object_body_ids(m: mujoco.MjModel) -> list[int]:
 
 def reference_target_offsets(m: mujoco.MjModel, arrays: dict, meta: dict, action_cfg) -> np.ndarray | None:
     """The squeeze of ``action_cfg.squeeze`` [m] (the env config's ``action``) on a reference
-    (arrays: ``qpos``, ``contact_mask``; meta: ``keypoint_sites``), or None where it is 0 or
-    unset: what the tracking env and deploy add to the reference's targets."""
+    (arrays: ``qpos``, ``contact_mask``; meta: ``keypoint_sites``), plus the reference's own
+    ``target_offset`` (T, nu) where it has one (an open-loop feedforward: benchmarks/
+    refine_targets.py --reference-out), or None where neither is there: what the tracking env and
+    deploy add to the reference's targets."""
+    feedforward = arrays.get("target_offset")
+    if feedforward is not None:
+        feedforward = np.asarray(feedforward, np.float64)
+        if feedforward.shape != (len(arrays["qpos"]), m.nu):
+            raise ValueError(f"the reference's target_offset has shape {feedforward.shape}; expected "
+                             f"({len(arrays['qpos'])}, {m.nu}) (frames, the scene's actuators)")
     depth = float(action_cfg.get("squeeze", 0.0) or 0.0)
     if depth <= 0:
-        return None
+        return feedforward
     if "contact_mask" not in arrays or "keypoint_sites" not in meta:
         raise ValueError("action.squeeze needs the reference's contact_mask and meta.keypoint_sites "
                          "(an interaction-mesh reference)")
-    return squeeze_offsets(m, arrays["qpos"], arrays["contact_mask"], meta["keypoint_sites"], object_body_ids(m), depth)
+    squeeze = squeeze_offsets(m, arrays["qpos"], arrays["contact_mask"], meta["keypoint_sites"], object_body_ids(m), depth)
+    return squeeze if feedforward is None else squeeze + feedforward
