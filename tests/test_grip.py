@@ -92,12 +92,23 @@ def test_smoothing_spreads_an_onset_over_a_tenth_of_a_second(near_contact):
 
 
 
+def still_near_contact(q: np.ndarray, scene, ref) -> None:
+    """The screwdriver-leap scene written to ``scene`` and a still 40-frame reference at ``q`` to
+    ``ref``, the index tip in contact from frame 10."""
+    from reference_helpers import write_still_reference
+
+    sc = build_scene("screwdriver", "leap", visual=False)
+    sc.write(scene)
+    sites_all = [k.site for k in sc.cfg.keypoints]
+    contact = np.zeros((40, len(sites_all)), bool)
+    contact[10:, sites_all.index("if_tip")] = True
+    write_still_reference(ref, sc, T=40, qpos=q, contact_mask=contact, lift=0.0)
+
+
 def test_env_and_deploy_add_the_same_squeeze(near_contact, tmp_path):
     """A recipe's action.squeeze: the tracking env's reference targets and deploy's TrackingIO are
     the reference's joints plus grip.reference_target_offsets, frame by frame (a still reference
     at the near-contact pose with the index tip in contact from frame 10)."""
-    from reference_helpers import write_still_reference
-
     from stages.common import augmentation as aug
     from stages.common.artifacts import read_npz
     from stages.common.policy_obs import TrackingIO
@@ -105,13 +116,8 @@ def test_env_and_deploy_add_the_same_squeeze(near_contact, tmp_path):
     from stages.env.factory import make_env
 
     m, q, tip, handle, bodies, sites = near_contact
-    sc = build_scene("screwdriver", "leap", visual=False)
     scene, ref = tmp_path / "scene.xml", tmp_path / "reference.npz"
-    sc.write(scene)
-    sites_all = [k.site for k in sc.cfg.keypoints]
-    contact = np.zeros((40, len(sites_all)), bool)
-    contact[10:, sites_all.index("if_tip")] = True
-    write_still_reference(ref, sc, T=40, qpos=q, contact_mask=contact, lift=0.0)
+    still_near_contact(q, scene, ref)
     r = read_npz(ref)
     cfg = default_config("screwdriver", "leap")
     cfg.action.squeeze = 0.002
@@ -132,8 +138,6 @@ def test_env_and_deploy_add_the_same_squeeze(near_contact, tmp_path):
 def test_a_reference_feedforward_adds_to_the_targets_with_the_squeeze(near_contact, tmp_path):
     """A reference's own target_offset (an open-loop feedforward, schema 1.2) reaches the env's and
     deploy's targets as it is, and adds to a recipe's squeeze; a wrong shape is refused."""
-    from reference_helpers import write_still_reference
-
     from stages.common import augmentation as aug
     from stages.common.artifacts import provenance, read_npz, write_npz
     from stages.common.policy_obs import TrackingIO
@@ -141,13 +145,8 @@ def test_a_reference_feedforward_adds_to_the_targets_with_the_squeeze(near_conta
     from stages.env.factory import make_env
 
     m, q, tip, handle, bodies, sites = near_contact
-    sc = build_scene("screwdriver", "leap", visual=False)
     scene, still, ref = tmp_path / "scene.xml", tmp_path / "still.npz", tmp_path / "reference.npz"
-    sc.write(scene)
-    sites_all = [k.site for k in sc.cfg.keypoints]
-    contact = np.zeros((40, len(sites_all)), bool)
-    contact[10:, sites_all.index("if_tip")] = True
-    write_still_reference(still, sc, T=40, qpos=q, contact_mask=contact, lift=0.0)
+    still_near_contact(q, scene, still)
     r = read_npz(still)
     ff = np.outer(np.linspace(0.0, 1.0, 40), np.linspace(-0.02, 0.03, m.nu))
     write_npz(ref, "reference", {**r.data, "target_offset": ff}, provenance("test"), r.meta)
