@@ -9,7 +9,7 @@ plain MuJoCo, LEAP's scissors settle 28-40 mm below the demo's pose, pitched 6-1
 that size (up to 30 degrees, past the residual's comfortable range) before its keypoint error
 could drop below that.
 
-So after the lift the reference moves the whole hand, rigidly, to where it holds the hanging object
+So, where it is on, after the lift the reference moves the whole hand, rigidly, to where it holds the hanging object
 at the demo's pose: at key frames every ``every`` frames the reference's grasp is held in the
 scene's physics (the pair's own actuators, full gravity), and the hand is moved by the rigid
 transform that takes the object's settled pose to the demo's, then held again, ``iterations`` times
@@ -18,6 +18,10 @@ between key frames (monotone cubic, no overshoot) and faded in from the pickup (
 the first key frame, so the hand approaches and grasps exactly as retargeted. The object's
 trajectory is the demo's, unchanged: only the hand moves. Key frames whose held object does not
 settle within ``max_error`` of the demo's pose (a grasp that drops it) are left out.
+
+Off by default (`RetargetConfig.hang_every` 0): on LEAP's scissors the held frames settle 1-6 mm
+off the demo's pose with it, but the best open-loop residual tracks the reference worse in motion
+(15.4 mm mean against 11.6 mm without; README "Holding the hanging object").
 
 Poses are (position (3,), rotation (3, 3)) in world coordinates; the wrist chain's last link is the
 frame moved (`stages.common.models.scene.chain_pose`), the palm is fixed to it.
@@ -147,10 +151,8 @@ def correction_track(n: int, pickup: int, kept: list[KeyFrame]) -> tuple[np.ndar
     yp = np.array([np.zeros(3)] + [k.correction[0] for k in kept])
     yr = np.array([np.zeros(3)] + [Rotation.from_matrix(k.correction[1]).as_rotvec() for k in kept])
     t = np.arange(n, dtype=float)
-    inside = (t > pickup)
+    inside = t > pickup
     tt = np.clip(t[inside], x[0], x[-1])
-    if len(x) == 1:
-        return dp, dR
     dp[inside] = PchipInterpolator(x, yp, axis=0)(tt)
     dR[inside] = Rotation.from_rotvec(PchipInterpolator(x, yr, axis=0)(tt)).as_matrix()
     return dp, dR
