@@ -31,14 +31,15 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 def refine(env: PlainEnv, start: int, knot: int, horizon: int, samples: int, iters: int, seed: int,
            cap: float = 0.1, sd0: float = 0.5, reg: float = 0.002, lost: float = 0.3):
-    """(knots (K, nu) in action units, per-step keypoint error of the committed offsets from ``start``)."""
+    """(knots (K, nu) in action units, per-step keypoint error of the committed offsets from ``start``,
+    the committed offsets themselves per policy step from ``start`` (N, nu) [rad, m])."""
     rng = np.random.default_rng(seed)
     nu = env.m.nu
     snap = env.reset()
     if start > 0:
         env.rollout(snap, 0, np.zeros((start, nu)), terminate=False)
         snap = env.snapshot()
-    knots, errs, n = [np.zeros(nu)], [], start
+    knots, errs, segs, n = [np.zeros(nu)], [], [], start
     w = np.arange(1, horizon * knot + 1) / knot  # in knots from the last committed one
     idx = np.minimum(np.floor(w).astype(int), horizon)
     frac = (w - np.floor(w))[:, None]
@@ -61,44 +62,41 @@ def refine(env: PlainEnv, start: int, knot: int, horizon: int, samples: int, ite
         seg = offsets(knots[-1], mu, span)[:knot]
         e = env.rollout(snap, n, seg, terminate=False)
         errs.extend(e.tolist())
+        segs.append(seg)
         snap, n = env.snapshot(), n + len(seg)
         knots.append(np.clip(mu[0], -1, 1))
         mu = np.vstack([mu[1:], mu[-1:]])
         if e[-1] > lost:
             break
-    return np.array(knots), np.array(errs)
+    return np.array(knots), np.array(errs), np.vstack(segs) if segs else np.zeros((0, nu))
 
 
-def feedforward(env: PlainEnv, start: int, knot: int, knots: np.ndarray) -> np.ndarray:
-    """The committed knots as per-frame target offsets (T, nu) [rad, m]: policy step p holds the
-    offset of `refine`'s interpolation and reads the reference at frame (p + 1) * decimation, as
-    the env does; frames between those are interpolated linearly, zero before ``start``."""
-    nu, dec = env.m.nu, env.dec
-    steps = np.arange(start, start + (len(knots) - 1) * knot)
-    j, s = (steps - start) // knot, (steps - start) % knot
-    w = ((s + 1) / knot)[:, None]
-    off = ((1 - w) * knots[j] + w * knots[np.minimum(j + 1, len(knots) - 1)]) * env.alpha
-    frames = np.minimum((steps + 1) * dec, env.T - 1)
-    out = np.zeros((env.T, nu))
-    for k in range(nu):
-        out[:, k] = np.interp(np.arange(env.T), np.r_[start * dec, frames], np.r_[0.0, off[:, k]],
-                              left=0.0, right=off[-1, k])
-    return out
+def feedforward(env: PlainEnv, start: int, offsets: np.ndarray) -> np.ndarray:
+    """The committed per-step offsets (N, nu) as per-frame target offsets (T, nu) [rad, m]: policy
+    step p reads the reference at frame (p + 1) * decimation, as the env does; frames between those
+    are interpolated linearly, zero up to ``start``'s frame, the last offset held after."""
+    frames = np.minimum((np.arange(start, start + len(offsets)) + 1) * env.dec, env.T - 1)
+    t = np.arange(env.T)
+    return np.stack([np.interp(t, np.r_[start * env.dec, frames], np.r_[0.0, offsets[:, k]], left=0.0)
+                     for k in range(env.m.nu)], axis=1)
 
 
-def write_feedforward(run: Path, out: Path, env: PlainEnv, start: int, knot: int, knots: np.ndarray, row: dict) -> None:
-    import json
+def write_feedforward(run: Path, out: Path, env: PlainEnv, start: int, offsets: np.ndarray, args, row: dict) -> None:
+    """``out``/reference.npz: ``run``'s reference with the searched offsets as its target_offset (and
+    its scene beside it), written as the stages write a reference (validated, provenance, atomic)."""
     import shutil
 
-    z = np.load(run / "reference.npz")
-    header = json.loads(str(z["__header__"]))
-    header["meta"]["target_offset"] = {"source": "benchmarks/refine_targets.py", "start_step": start, "knot": knot,
-                                       "refined_mean_error_mm": row["refined_mean_error_until_then_mm"]}
-    arrays = {k: z[k] for k in z.files if k != "__header__"}
-    arrays["target_offset"] = feedforward(env, start, knot, knots)
+    from stages.common.artifacts import provenance, read_npz, write_npz
+
+    src = run / "reference.npz"
+    ref = read_npz(src, "reference")
+    settings = {k: getattr(args, k) for k in ("knot", "horizon", "samples", "iters", "seed")}
+    meta = {**ref.meta, "target_offset": {"source": "benchmarks/refine_targets.py", "start_step": start, **settings,
+                                          "refined_mean_error_mm": row["refined_mean_error_until_then_mm"]}}
     out.mkdir(parents=True, exist_ok=True)
     shutil.copy(run / "scene.xml", out / "scene.xml")
-    np.savez(out / "reference.npz", __header__=np.asarray(json.dumps(header)), **arrays)
+    write_npz(out / "reference.npz", "reference", {**ref.data, "target_offset": feedforward(env, start, offsets)},
+              provenance("refine_targets", settings, [src, run / "scene.xml"], seed=args.seed), meta, force=True)
     print(f"wrote {out / 'reference.npz'} (target_offset)")
 
 
@@ -123,7 +121,7 @@ def main() -> None:
         start = max(0, env.pickup_step - int(round(0.75 / env.env.dt)))
         t0 = time.perf_counter()
         zero = env.rollout(env.reset(), 0, np.zeros((env.steps, env.m.nu)))
-        knots, err = refine(env, start, args.knot, args.horizon, args.samples, args.iters, args.seed)
+        _, err, offsets = refine(env, start, args.knot, args.horizon, args.samples, args.iters, args.seed)
         over = np.flatnonzero(err > env.kp_term)
         kept = int(over[0]) if len(over) else len(err)
         row = {"pickup_step": env.pickup_step, "start_step": start, "of_steps": env.steps,
@@ -135,7 +133,7 @@ def main() -> None:
                "error_mm": [round(1e3 * float(e), 1) for e in err]}
         doc["pairs"][run.name] = row
         if args.reference_out is not None:
-            write_feedforward(run, args.reference_out / run.name, env, start, args.knot, knots, row)
+            write_feedforward(run, args.reference_out / run.name, env, start, offsets, args, row)
         print(f"{run.name}: zero residual ends at step {len(zero)} (pickup {env.pickup_step}); the searched offsets keep "
               f"the object within {env.kp_term} m to step {start + kept} of {env.steps} "
               f"({row['refined_mean_error_until_then_mm']} mm mean), {row['seconds']} s", flush=True)
