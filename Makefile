@@ -40,6 +40,7 @@ help:
 	@echo "make bench                          CPU benchmarks (tables + JSON in benchmarks/results/)"
 	@echo "make render TASK=scissors HAND=leap runs/<task>-<hand>/reference.mp4 + .png (RENDER_OPTS=\"--track\")"
 	@echo "make bench-gpu                      MJX physics and env throughput (on a GPU machine)"
+	@echo "make feedforward                    the reference with an open-loop feedforward -> runs/<task>-<hand>/reference_ff.npz"
 	@echo "make train TASK=scissors HAND=leap  residual PPO (GPU) as a chain of TRAIN_LINK_S-second links -> runs/<task>-<hand>/policy/"
 	@echo "make train-link                     one link of that chain (TRAIN_FROM=checkpoint.npz to start from one)"
 	@echo "make evaluate / make replay         the policy / the bare reference in N env episodes -> evaluation.json / replay.json"
@@ -57,18 +58,18 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -e '.[test,wuji]'
 	touch $@
 
-$(ALL_TARGETS) $(RUN)/reference.mp4 $(RUN)/policy/policy.npz $(RUN)/evaluation.json $(RUN)/replay.json: | $(STAMP)
+$(ALL_TARGETS) $(RUN)/reference.mp4 $(RUN)/reference_ff.npz $(RUN)/policy/policy.npz $(RUN)/evaluation.json $(RUN)/replay.json: | $(STAMP)
 # a stage puts its outputs in place whole (renamed from a temporary file), so a target that changed
 # under a Ctrl-C is complete: make must not delete it (it deleted capture/capture.json from the
 # capture folder synth had just swapped in, and the next synth refused that folder)
-.PRECIOUS: $(ALL_TARGETS) $(RUN)/reference.mp4 $(RUN)/policy/policy.npz $(RUN)/evaluation.json $(RUN)/replay.json
+.PRECIOUS: $(ALL_TARGETS) $(RUN)/reference.mp4 $(RUN)/reference_ff.npz $(RUN)/policy/policy.npz $(RUN)/evaluation.json $(RUN)/replay.json
 test test-fast lint bench bench-gpu: | $(STAMP)
 
 # the pair is checked before any stage runs (the registry's rule: a task is a module
 # stages/tasks/<task>.py, a hand a folder assets/hands/<hand>/ with a hand.yaml)
 KNOWN_TASKS := $(or $(filter-out _%,$(basename $(notdir $(wildcard stages/tasks/*.py)))),$(notdir $(wildcard assets/objects/*)))
 KNOWN_HANDS := $(patsubst assets/hands/%/hand.yaml,%,$(wildcard assets/hands/*/hand.yaml))
-ifneq ($(filter all render train evaluate replay,$(or $(MAKECMDGOALS),all)),)
+ifneq ($(filter all render feedforward train evaluate replay,$(or $(MAKECMDGOALS),all)),)
 ifeq ($(filter $(TASK),$(KNOWN_TASKS)),)
 $(error error: TASK=$(TASK) is not a task; expected one of: $(KNOWN_TASKS))
 endif
@@ -103,6 +104,19 @@ render: $(RUN)/reference.mp4
 $(RUN)/reference.mp4: $(RUN)/reference.npz $(call stage_src,render)
 	$(BIN)/regrind-render $< --out $@ --force $(RENDER_OPTS)
 
+# the reference's open-loop feedforward (not part of `all`; `regrind-retarget feedforward`, README
+# "An open-loop feedforward in the reference"): runs/<task>-<hand>/reference_ff.npz, the reference
+# with target offsets searched in the env's physics (the recipe's feedforward section; minutes on
+# CPU). The policy stages below train, evaluate and deploy on TRAIN_REF: make train
+# TRAIN_REF=runs/<task>-<hand>/reference_ff.npz trains on it.
+TRAIN_REF ?= $(RUN)/reference.npz
+FEEDFORWARD_OPTS ?=
+.PHONY: feedforward
+feedforward: $(RUN)/reference_ff.npz
+
+$(RUN)/reference_ff.npz: $(RUN)/reference.npz $(RUN)/scene.xml $(call stage_src,retarget) $(wildcard stages/env/*.py stages/env/configs/*.yaml)
+	$(BIN)/regrind-retarget feedforward $< --scene $(RUN)/scene.xml --out $@ --seed $(SEED) --force $(FEEDFORWARD_OPTS)
+
 # residual PPO on a GPU (not part of `all`): runs/<task>-<hand>/policy/{policy.npz,metrics.jsonl,training.png},
 # trained as a chain of links of TRAIN_LINK_S seconds of training each (one command each: a time
 # limit per command, a preempted machine), each continuing the folder's last checkpoint, until the
@@ -111,15 +125,15 @@ $(RUN)/reference.mp4: $(RUN)/reference.npz $(call stage_src,render)
 TRAIN_OPTS ?=
 TRAIN_LINK_S ?= 420
 TRAIN_FROM ?=
-TRAIN_LINK = $(BIN)/regrind-train $(RUN)/reference.npz --scene $(RUN)/scene.xml --out $(RUN)/policy --seed $(SEED) \
+TRAIN_LINK = $(BIN)/regrind-train $(TRAIN_REF) --scene $(RUN)/scene.xml --out $(RUN)/policy --seed $(SEED) \
 	--continue --max-walltime $(TRAIN_LINK_S) $(if $(TRAIN_FROM),--resume $(TRAIN_FROM)) $(TRAIN_OPTS)
 CHAIN_DONE = $(BIN)/python -c "import sys; from stages.common.policy import read_policy; \
 	sys.exit(0 if read_policy('$(RUN)/policy/policy.npz').meta.get('complete') else 1)" 2>/dev/null
 .PHONY: train train-link
-train: $(RUN)/reference.npz $(RUN)/scene.xml
+train: $(TRAIN_REF) $(RUN)/scene.xml
 	until $(CHAIN_DONE); do $(TRAIN_LINK) || exit 1; done
 
-train-link: $(RUN)/reference.npz $(RUN)/scene.xml
+train-link: $(TRAIN_REF) $(RUN)/scene.xml
 	$(TRAIN_LINK)
 
 # N episodes in the tracking env: the trained policy (evaluation.json) or the bare reference
@@ -132,10 +146,10 @@ EVAL_POLICY = $(firstword $(wildcard $(RUN)/policy/policy.npz policies/$(TASK)-$
 evaluate: $(RUN)/evaluation.json
 replay: $(RUN)/replay.json
 
-$(RUN)/evaluation.json: $(EVAL_POLICY) $(RUN)/reference.npz
-	$(BIN)/regrind-evaluate $(RUN)/reference.npz --policy $< --out $@ --seed $(SEED) --force $(EVAL_OPTS)
+$(RUN)/evaluation.json: $(EVAL_POLICY) $(TRAIN_REF)
+	$(BIN)/regrind-evaluate $(TRAIN_REF) --policy $< --out $@ --seed $(SEED) --force $(EVAL_OPTS)
 
-$(RUN)/replay.json: $(RUN)/reference.npz $(RUN)/scene.xml
+$(RUN)/replay.json: $(TRAIN_REF) $(RUN)/scene.xml
 	$(BIN)/regrind-evaluate $< --zero-residual --out $@ --seed $(SEED) --force $(EVAL_OPTS)
 
 # the trained policy through regrind-deploy's sim backend (CPU, real time); DEPLOY_OPTS="--delay 2 ..."
@@ -143,22 +157,22 @@ DEPLOY_OPTS ?=
 POLICY ?= $(EVAL_POLICY)
 GAP ?= --delay 2 --kp-scale 0.8 --kd-scale 0.8 --friction-scale 0.7
 .PHONY: deploy-sim sim2sim
-deploy-sim: $(POLICY) $(RUN)/reference.npz
-	$(BIN)/regrind-deploy run $(POLICY) --reference $(RUN)/reference.npz --out $(RUN)/deploy_sim.mcap --force $(DEPLOY_OPTS)
+deploy-sim: $(POLICY) $(TRAIN_REF)
+	$(BIN)/regrind-deploy run $(POLICY) --reference $(TRAIN_REF) --out $(RUN)/deploy_sim.mcap --force $(DEPLOY_OPTS)
 
 # sim-to-sim transfer: the policy under a hidden gap, sysid from a replay under that gap, retraining
 # from the policy with the identified scene and lag range, the new policy under the same gap
 S2S := $(RUN)/sim2sim
 # more --env-config files for the retraining, after the recipe and sysid's overrides (e.g. a friction range)
 S2S_ENV_CONFIG ?=
-sim2sim: $(POLICY) $(RUN)/reference.npz $(RUN)/scene.xml
+sim2sim: $(POLICY) $(TRAIN_REF) $(RUN)/scene.xml
 	mkdir -p $(S2S)
-	$(BIN)/regrind-deploy run $(POLICY) --reference $(RUN)/reference.npz --out $(S2S)/before.mcap --force --no-realtime $(GAP)
-	$(BIN)/regrind-deploy replay $(RUN)/reference.npz --out $(S2S)/replay.mcap --force --no-realtime $(GAP)
+	$(BIN)/regrind-deploy run $(POLICY) --reference $(TRAIN_REF) --out $(S2S)/before.mcap --force --no-realtime $(GAP)
+	$(BIN)/regrind-deploy replay $(TRAIN_REF) --out $(S2S)/replay.mcap --force --no-realtime $(GAP)
 	$(BIN)/regrind-sysid fit $(S2S)/replay.mcap --scene $(RUN)/scene.xml --out $(S2S)/sysid.json --force
 	$(BIN)/regrind-sysid apply $(S2S)/sysid.json --scene $(RUN)/scene.xml --out $(S2S)/scene_sysid.xml --overrides $(S2S)/sysid_env.yaml --force
-	$(BIN)/regrind-train $(RUN)/reference.npz --scene $(S2S)/scene_sysid.xml $(foreach f,$(wildcard stages/env/configs/$(TASK)-$(HAND).yaml) $(S2S)/sysid_env.yaml $(S2S_ENV_CONFIG),--env-config $(f)) --resume $(POLICY) --out $(S2S)/policy --seed $(SEED) --force $(TRAIN_OPTS)
-	$(BIN)/regrind-deploy run $(S2S)/policy/policy.npz --reference $(RUN)/reference.npz --scene $(RUN)/scene.xml --out $(S2S)/after.mcap --force --no-realtime $(GAP)
+	$(BIN)/regrind-train $(TRAIN_REF) --scene $(S2S)/scene_sysid.xml $(foreach f,$(wildcard stages/env/configs/$(TASK)-$(HAND).yaml) $(S2S)/sysid_env.yaml $(S2S_ENV_CONFIG),--env-config $(f)) --resume $(POLICY) --out $(S2S)/policy --seed $(SEED) --force $(TRAIN_OPTS)
+	$(BIN)/regrind-deploy run $(S2S)/policy/policy.npz --reference $(TRAIN_REF) --scene $(RUN)/scene.xml --out $(S2S)/after.mcap --force --no-realtime $(GAP)
 	$(BIN)/python -c "import sys; from stages.common.artifacts import read_mcap; [print(p, read_mcap(p).meta['summary']) for p in sys.argv[1:]]" $(S2S)/before.mcap $(S2S)/after.mcap
 
 test:

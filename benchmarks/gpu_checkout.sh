@@ -17,6 +17,8 @@ mkdir .clean
 # committed chain checkpoints (checkpoints/<pair>/) already travel with the checkout beside .clean/:
 # a link resumes one as PAIR:../checkpoints/<pair>/policy.npz instead of sending it twice
 git archive HEAD -- . ':!checkpoints' | tar -x -C .clean
+# the commit whose code the links run: their record.json says it, and land_link.sh checks it
+git rev-parse HEAD > .clean/CHECKOUT
 for pair in "$@"; do
   mkdir -p ".clean/runs/$pair"
   cp "runs/$pair/reference.npz" ".clean/runs/$pair/"

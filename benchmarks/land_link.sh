@@ -18,6 +18,13 @@ for pair in "$@"; do
   cat "$src/$pair".tar.* | tar x -C "$tmp"
   run="$tmp/$pair"
   [[ -f $run/record.json && -f $run/policy.npz ]] || { echo "$src/$pair.tar.*: no record.json or policy.npz" >&2; exit 2; }
+  # the commit given must be the one whose code the link ran (record.json's, from the checkout's
+  # CHECKOUT): a .clean/ older than HEAD once ran a chain on code without the change it was for
+  ran=$($py -c 'import json, sys; print(json.load(open(sys.argv[1])).get("commit", ""))' "$run/record.json")
+  if [[ -n $ran && $ran != "$(git rev-parse "$commit")" ]]; then
+    echo "$src/$pair.tar.*: the link ran commit ${ran:0:8}'s code, not $commit's (land it with COMMIT $ran)" >&2
+    exit 2
+  fi
   card=$($py -c 'import json, sys; sys.path.insert(0, "benchmarks"); from results_files import slug
 print(slug(json.load(open(sys.argv[1]))["device"]))' "$run/record.json")
   out="benchmarks/results/train_link_${pair//-/_}_$card.json"

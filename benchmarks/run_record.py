@@ -1,5 +1,6 @@
 """record.json of one GPU command (gpu_train.sh, gpu_sim2sim.sh): the card, exit code, wall time
-since T0 and the command, and where given the compilation cache's entries before and after.
+since T0 and the command, the commit whose code ran (CHECKOUT, which gpu_checkout.sh writes into
+the copy it makes), and where given the compilation cache's entries before and after.
 
     python3 benchmarks/run_record.py OUT.json EXIT_CODE T0 COMMAND [CACHE_BEFORE CACHE_AFTER]
 """
@@ -7,11 +8,15 @@ since T0 and the command, and where given the compilation cache's entries before
 import json
 import sys
 import time
+from pathlib import Path
 
 import jax
 
 path, rc, t0, cmd = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 record = {"device": jax.devices()[0].device_kind, "exit_code": rc, "wall_s": round(time.time() - t0, 1), "command": cmd}
+checkout = Path("CHECKOUT")
+if checkout.is_file():
+    record["commit"] = checkout.read_text().strip()
 if len(sys.argv) == 7:
     record["compilation_cache_entries"] = [int(sys.argv[5]), int(sys.argv[6])]
 with open(path, "w") as f:

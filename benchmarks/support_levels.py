@@ -1,6 +1,6 @@
 """Where does the object support's fade begin to matter? The zero-residual replay (the first
 policy's actions) at fixed support levels, in plain MuJoCo on the env's model and control rule
-(``plain_env.PlainEnv``: the pair's recipe, nominal physics, the demo's start).
+(``stages.env.plain.PlainEnv``: the pair's recipe, nominal physics, the demo's start).
 
     python benchmarks/support_levels.py runs/scissors-leap runs/screwdriver-leap [--out FILE]
 
@@ -20,8 +20,9 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from plain_env import PlainEnv
 from results_files import write_json
+
+from stages.env.plain import PlainEnv
 
 RESULTS = Path(__file__).resolve().parent / "results"
 LEVELS = (1.0, 0.5, 0.3, 0.2, 0.15, 0.1, 0.05, 0.0)
@@ -37,7 +38,7 @@ def main() -> None:
            "machine": platform.machine(), "mujoco": mujoco.__version__, "pairs": {}}
     print(f"{'pair':18s} {'level':>6s} {'steps':>9s} {'mean mm':>8s} {'max mm':>7s} {'gate':>5s}")
     for run in args.runs:
-        env = PlainEnv(run)
+        env = PlainEnv.from_run(run)
         gate = float(env.cfg.support.success_error)
         rows = []
         for level in args.levels:

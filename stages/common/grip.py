@@ -105,8 +105,8 @@ def object_body_ids(m: mujoco.MjModel) -> list[int]:
 def reference_target_offsets(m: mujoco.MjModel, arrays: dict, meta: dict, action_cfg) -> np.ndarray | None:
     """The squeeze of ``action_cfg.squeeze`` [m] (the env config's ``action``) on a reference
     (arrays: ``qpos``, ``contact_mask``; meta: ``keypoint_sites``), plus the reference's own
-    ``target_offset`` (T, nu) where it has one (an open-loop feedforward: benchmarks/
-    refine_targets.py --reference-out), or None where neither is there: what the tracking env and
+    ``target_offset`` (T, nu) where it has one (an open-loop feedforward: regrind-retarget
+    feedforward), or None where neither is there: what the tracking env and
     deploy add to the reference's targets."""
     feedforward = arrays.get("target_offset")
     if feedforward is not None:

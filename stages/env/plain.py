@@ -1,13 +1,14 @@
-"""The tracking env's model and control rule in plain MuJoCo (C, float64) for CPU diagnoses.
+"""The tracking env's model and control rule in plain MuJoCo (C, float64), for searches and
+diagnoses on the CPU (the reference's feedforward, `stages/retarget/feedforward.py`; benchmarks).
 
-``PlainEnv(run)`` builds the pair's env exactly as training does (its recipe from
-``stages/env/configs``, ``make_env`` on ``run/scene.xml`` and ``run/reference.npz``) and steps its
-``mj_model`` the env's way: an episode from the demo's start, nominal physics (no randomisation,
-no augmentation, no observation noise), each policy step holds the targets
-``q_ref(i + decimation) + squeeze + offset`` for ``decimation`` physics steps (the recipe's
-squeeze, ``action.squeeze``, where it has one), the object support (optional)
-blended after every physics step with the env's own ``support.blend``, and the keypoint-error
-termination after each policy step.
+``PlainEnv(task, hand, scene_xml, reference)`` builds the pair's env exactly as training does (its
+recipe from ``stages/env/configs``, ``make_env``) and steps its ``mj_model`` the env's way: an
+episode from the demo's start, nominal physics (no randomisation, no augmentation, no observation
+noise), each policy step holds the targets ``q_ref(i + decimation) + target offsets + offset`` for
+``decimation`` physics steps (the reference's ``target_offset`` and the recipe's squeeze,
+``grip.reference_target_offsets``, where they are), the object support (optional) blended after
+every physics step with the env's own ``support.blend``, and the keypoint-error termination after
+each policy step.
 """
 
 from __future__ import annotations
@@ -24,11 +25,10 @@ from stages.env.factory import make_env
 
 
 class PlainEnv:
-    def __init__(self, run: Path):
-        task, hand = Path(run).name.split("-", 1)
-        self.cfg = cfg = load_config(task, hand)
-        self.env = env = make_env(task, hand, scene_xml=Path(run) / "scene.xml",
-                                  reference=Path(run) / "reference.npz", cfg=cfg)
+    def __init__(self, task: str, hand: str, scene_xml: str | Path | None, reference: str | Path, cfg=None):
+        """``scene_xml`` None: the pair's scene built here (``build_scene``)."""
+        self.cfg = cfg = load_config(task, hand) if cfg is None else cfg
+        self.env = env = make_env(task, hand, scene_xml=scene_xml, reference=Path(reference), cfg=cfg)
         self.m = env.mj_model
         self.d = mujoco.MjData(self.m)
         self.L = env.layout
@@ -39,7 +39,8 @@ class PlainEnv:
         self.act_q = np.asarray(env._act_qadr)
         self.act_dof = env._act_dofs()
         self.qvel_ref = np.asarray(env._robot_qvel_ref, np.float64)
-        # the actuators' reference targets: the joints, plus the recipe's squeeze where it has one
+        # the actuators' reference targets: the joints, plus the reference's feedforward and the
+        # recipe's squeeze where they are (the env's frames hold their sum)
         self.target_ref = self.qref[:, self.act_q] + (np.asarray(frames["target_offset"], np.float64)
                                                       if "target_offset" in frames else 0.0)
         self.kp_local = np.asarray(env._kp_local, np.float64)
@@ -59,6 +60,13 @@ class PlainEnv:
         self._sup_ref = [{k: np.asarray(frames[k][i], np.float64) for k in
                           ("object_pos", "object_quat", "object_lin_vel", "object_ang_vel", "object_joint")}
                          | {"object_joint_vel": float(env._hinge_vel_ref[i])} for i in range(self.T)]
+
+    @classmethod
+    def from_run(cls, run: str | Path, cfg=None) -> PlainEnv:
+        """A run folder ``runs/<task>-<hand>/`` with its scene.xml and reference.npz."""
+        run = Path(run)
+        task, hand = run.name.split("-", 1)
+        return cls(task, hand, run / "scene.xml", run / "reference.npz", cfg)
 
     def reset(self):
         """The demo's first frame, as the env's evaluation reset sets it; returns a snapshot."""

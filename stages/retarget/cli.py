@@ -11,7 +11,7 @@ import numpy as np
 
 from stages.common import pairs
 from stages.common.artifacts import provenance, read_npz, write_npz, written_together
-from stages.common.cli import Group, force_option, progress, run_cli
+from stages.common.cli import Group, force_option, progress, run_cli, seed_option
 from stages.common.errors import InputError
 from stages.common.rates import REFERENCE_RATE_HZ
 
@@ -185,6 +185,77 @@ def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_s
         click.echo(f"warning: {len(flagged)} flagged frame(s) (QP failed or penetration > 2 mm): {shown}", err=True)
         if strict:
             sys.exit(1)
+
+
+@main.command("feedforward")
+@click.argument("reference", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(dir_okay=False),
+              help="reference.npz to write: REFERENCE with target_offset (and a PNG of the search beside it).")
+@click.option("--scene", "scene_path", type=click.Path(), default=None,
+              help="Scene MJCF (default: scene.xml beside the reference, else built from its task and hand).")
+@click.option("--env-config", type=click.Path(dir_okay=False), default=None,
+              help="YAML env overrides after the pair's recipe (its physics and control are searched in).")
+@click.option("--knot", type=int, default=None, help="Policy steps between knots (default: the recipe's feedforward.knot).")
+@click.option("--horizon", type=int, default=None, help="Knots each stage searches (default: the recipe's).")
+@click.option("--samples", type=int, default=None, help="Samples per iteration (default: the recipe's).")
+@click.option("--iters", type=int, default=None, help="Refits per stage (default: the recipe's).")
+@seed_option
+@force_option
+@run_cli
+def feedforward_cmd(reference, out, scene_path, env_config, knot, horizon, samples, iters, seed, force):
+    """Search an open-loop feedforward for REFERENCE (a reference without one, from `run`): target
+    offsets, within the residual's range, that carry the object along the demo in the tracking
+    env's physics (plain MuJoCo, nominal, no policy). Writes OUT, REFERENCE's arrays plus
+    `target_offset` (frames x actuators [rad, m]), which the env and deploy add to the targets,
+    and OUT's .png (the keypoint error with and without it, the offsets). Settings: the pair's
+    env recipe's `feedforward` section. Same inputs and seed, same offsets."""
+    from stages.common.artifacts import check_output
+    from stages.common.cli import scene_for_reference
+    from stages.env.config import load_config
+    from stages.env.plain import PlainEnv
+
+    from . import feedforward as fwd
+    from .plots import plot_feedforward
+
+    out = Path(out)
+    check_output(out, force, ".npz", inputs=[reference] + ([scene_path] if scene_path else []), kind=KIND)
+    png = out.with_suffix(".png")
+    check_output(png, force)
+    for name, v in (("--knot", knot), ("--horizon", horizon), ("--samples", samples), ("--iters", iters)):
+        if v is not None and v < 1:
+            raise InputError(None, name, f"must be >= 1, got {v}")
+    art = read_npz(reference, KIND)
+    if "target_offset" in art.data:
+        raise InputError(reference, "target_offset", "is already there; expected a reference without a "
+                         "feedforward (regrind-retarget run's output) to search one for")
+    task, hand = art.meta.get("task"), art.meta.get("hand")
+    if not task or not hand:
+        raise InputError(reference, "meta.task/meta.hand", "missing; expected the pair the reference was retargeted for")
+    scene = scene_for_reference(reference, scene_path)
+    env_cfg = load_config(task, hand, env_config)
+    cfg = fwd.FeedforwardConfig.from_env_config(env_cfg.get("feedforward"), knot=knot, horizon=horizon,
+                                                samples=samples, iters=iters, seed=seed)
+    env = PlainEnv(task, hand, scene, reference, env_cfg)
+    with progress(None, total=env.steps, desc="feedforward") as bar:
+        ff = fwd.search(env, cfg, lambda n, _: bar.update(n - bar.n))
+    record = fwd.summary(env, ff, cfg)
+    data = {**art.data, "target_offset": fwd.per_frame(ff.offsets, ff.start_step, env.dec, env.T)}
+    inputs = [reference] + ([scene] if scene is not None else [])
+    config = {k: v for k, v in record.items() if k in fwd.FeedforwardConfig.__dataclass_fields__}
+    with written_together():  # the reference and its plot: both previous or both new
+        write_npz(out, KIND, data, provenance("retarget.feedforward", {**config, "env_config": env_config}, inputs,
+                                              seed=cfg.seed), {**art.meta, "target_offset": record}, force=force)
+        # (an existing PNG was refused above unless --force)
+        plot_feedforward(ff, env.env.dt, env.pickup_step, env.kp_term, env.alpha, _actuator_names(env.m), png, force=True)
+    click.echo(f"{out}: the feedforward keeps the object within {env.kp_term * 1e3:.0f} mm to policy step "
+               f"{record['within_termination_to_step']} of {env.steps} ({record['refined_mean_error_mm']} mm mean; "
+               f"without it to step {record['zero_offsets_within_termination_to_step']}); wrote {png}", err=True)
+
+
+def _actuator_names(m) -> list[str]:
+    import mujoco
+
+    return [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or str(i) for i in range(m.nu)]
 
 
 @main.command("compare")

@@ -108,3 +108,30 @@ def plot_compare(names: list[str], arrays_list: list[dict], out_dir: str | Path,
     ax[0].legend(fontsize=8)
     fig.tight_layout()
     return _save(plt, fig, out / COMPARE_PNG, force)
+
+
+def plot_feedforward(ff, dt: float, pickup_step: int, termination: float, alpha: np.ndarray, names: list[str],
+                     path: str | Path, force: bool = False) -> Path:
+    """The feedforward's search (`feedforward.Feedforward`): the object keypoint error per policy
+    step with and without the offsets (nominal physics, the env's termination dashed), and the
+    offsets in units of each actuator's residual range."""
+    plt = _plt()
+    fig, ax = plt.subplots(2, 1, figsize=(10, 8), sharex=True, gridspec_kw={"height_ratios": [1, 1.4]})
+    steps = np.arange(len(ff.zero_error))
+    ax[0].semilogy(steps * dt, 1e3 * np.maximum(ff.zero_error, 1e-4), label="reference targets only")
+    at = ff.start_step + np.arange(len(ff.error))
+    ax[0].semilogy(at * dt, 1e3 * np.maximum(ff.error, 1e-4), label="with the feedforward")
+    ax[0].axhline(1e3 * termination, color="k", ls="--", lw=0.8, label="env's termination")
+    ax[0].axvline(pickup_step * dt, color="gray", ls=":", lw=0.8, label="pickup")
+    ax[0].set_ylabel("object keypoint error [mm]")
+    ax[0].legend(loc="upper left", fontsize=8)
+    unit = ff.offsets / np.where(alpha > 0, alpha, 1.0)
+    full = np.zeros((len(steps), unit.shape[1]))
+    full[ff.start_step:ff.start_step + len(unit)] = unit[:len(steps) - ff.start_step]
+    im = ax[1].imshow(full.T, aspect="auto", cmap="coolwarm", vmin=-1, vmax=1, interpolation="nearest",
+                      extent=(0, len(steps) * dt, len(names) - 0.5, -0.5))
+    ax[1].set_yticks(range(len(names)), names, fontsize=7)
+    ax[1].set_xlabel("time [s]")
+    fig.colorbar(im, ax=ax[1], label="offset / residual range")
+    fig.tight_layout()
+    return _save(plt, fig, Path(path), force)
