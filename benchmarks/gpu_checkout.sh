@@ -15,8 +15,10 @@ done
 rm -rf .clean
 mkdir .clean
 # committed chain checkpoints (checkpoints/<pair>/) already travel with the checkout beside .clean/:
-# a link resumes one as PAIR:../checkpoints/<pair>/policy.npz instead of sending it twice
-git archive HEAD -- . ':!checkpoints' | tar -x -C .clean
+# a link resumes one as PAIR:../checkpoints/<pair>/policy.npz instead of sending it twice; the
+# shipped policies, the tests and the results' plots stay behind too (a call carries 64 MiB in
+# all, and the links read none of them)
+git archive HEAD -- . ':!checkpoints' ':!policies' ':!tests' ':!benchmarks/results/*.png' | tar -x -C .clean
 # the commit whose code the links run: their record.json says it, and land_link.sh checks it
 git rev-parse HEAD > .clean/CHECKOUT
 for pair in "$@"; do
