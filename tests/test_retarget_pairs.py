@@ -215,6 +215,32 @@ def test_contact_onsets_are_approached_smoothly(motions):
 
 
 @pytest.mark.slow
+def test_wall_term_ramped_from_its_switch_keeps_the_palm_from_jumping(motions):
+    """LEAP scissors' pair settings (the fingertip wall term on) over the approach: taking the wall
+    term's approach offset when its weight turns on (``wall_ramp_from_on``) instead of when the
+    contact's window opened, much earlier, keeps the palm from jumping to the wall anchor at the
+    switch (README "Fingertip walls", the known defect)."""
+    m = motions["scissors"]
+    t1 = m.phases["approach"][1]
+    demo = demo_of(m, t1 - 1.0, t1 + 0.3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scene = build_scene("scissors", "leap")
+    model = SceneModel.from_scene(scene)
+    cfg = retarget_config("scissors", scene.cfg)
+    assert cfg.wall_weight > 0 and not cfg.wall_ramp_from_on  # the shipped policy's reference
+    inp = prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, 120.0)
+    v = {}
+    for flag in (False, True):
+        res = run_method("interaction-mesh", model, scene.cfg, inp, replace(cfg, wall_ramp_from_on=flag))
+        v[flag] = speeds(res.wrist_pos, res.wrist_quat)[1].max()
+    print({k: round(float(x), 2) for k, x in v.items()})
+    # measured: 2.70 m/s from the window's opening, 1.39 from the switch (the whole demo's
+    # reference: 2.58 and 0.86 m/s; the human hand 0.27 m/s here)
+    assert v[True] < 0.65 * v[False]
+
+
+@pytest.mark.slow
 def test_cli_run_compare_plot(motions, tmp_path):
     from stages.retarget.cli import main
 
@@ -289,3 +315,20 @@ def test_cli_flags_infeasible_frames_and_strict_fails(motions, tmp_path):
     assert len(flagged) > 0 and flagged.min() >= 4 * i0 and art.meta["flagged_frames"] == flagged.tolist()
     r = runner.invoke(main, args + ["--force", "--strict"])
     assert r.exit_code == 1
+
+
+def test_hand_yaml_retarget_settings_take_switches_as_true_or_false():
+    """hand.yaml ``retarget.<task>``: a switch (``wall_ramp_from_on``) takes true/false, a number
+    setting a number; either the other way is refused in one line naming the key."""
+    from types import SimpleNamespace
+
+    from stages.common.errors import InputError
+
+    def hand(**kw):
+        return SimpleNamespace(retarget={"scissors": kw}, path="hand.yaml")
+
+    assert retarget_config("scissors", hand(wall_ramp_from_on=True)).wall_ramp_from_on is True
+    assert retarget_config("scissors", hand(wall_weight=300)).wall_weight == 300
+    for bad in ({"wall_ramp_from_on": 1}, {"wall_weight": True}):
+        with pytest.raises(InputError, match=f"retarget.scissors.{next(iter(bad))}"):
+            retarget_config("scissors", hand(**bad))

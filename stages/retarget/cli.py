@@ -143,10 +143,14 @@ def main():
 @click.option("--hang-every", type=int, default=None,
               help="Hang compensation's key-frame spacing [frames] (0: off; default: the hand.yaml's "
                    "retarget.<task>.hang_every, else 0; README 'Holding the hanging object').")
+@click.option("--wall-ramp-from-on/--wall-ramp-from-open", "wall_ramp_from_on", default=None,
+              help="The wall term approached from where the tip is when its weight turns on, or from where it "
+                   "was when the contact's window opened (default: the hand.yaml's retarget.<task>."
+                   "wall_ramp_from_on, else the latter; README 'Fingertip walls').")
 @force_option
 @run_cli
 def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_solver, depth_weight, wall_weight,
-            hang_every, force):
+            hang_every, wall_ramp_from_on, force):
     """Retarget DEMO (a demo MCAP with /hand/keypoints, e.g. from regrind-triangulate) into a
     reference NPZ (schema `reference`): the demo resampled to the reference rate (120 Hz) and scaled by the hand's
     object_scale, scene qpos per frame (wrist xyz [m] and rotations [rad], hand joints [rad],
@@ -166,7 +170,8 @@ def run_cmd(demo, task, hand_name, out, method, frames, scene_path, strict, qp_s
         raise InputError(scene_path, "--scene", "does not exist or is not a file (a scene MJCF .xml)")
     arrays, meta, res, cfgd = retarget_demo(demo, task, hand_name, method, frames, scene_path,
                                             overrides={"qp_solver": qp_solver, "depth_weight": depth_weight,
-                                                       "wall_weight": wall_weight, "hang_every": hang_every})
+                                                       "wall_weight": wall_weight, "hang_every": hang_every,
+                                                       "wall_ramp_from_on": wall_ramp_from_on})
     config = {"task": task, "hand": hand_name, "method": method, "frames": frames, **cfgd}
     inputs = [demo] + ([scene_path] if scene_path else [])
     write_npz(out, KIND, arrays, provenance("retarget", config, inputs), meta, force=force)

@@ -99,8 +99,10 @@ def retarget_config(task: str, hand=None, **overrides) -> RetargetConfig:
         if k not in known:
             raise InputError(getattr(hand, "path", None), f"retarget.{task}.{k}",
                              f"is not a retargeting setting; expected one of {', '.join(sorted(known))}")
-        if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-            raise InputError(getattr(hand, "path", None), f"retarget.{task}.{k}", f"expected a number or name, got {v!r}")
+        flag = isinstance(getattr(RetargetConfig, k, None), bool)  # a switch (wall_ramp_from_on) takes true/false
+        if isinstance(v, bool) != flag or not isinstance(v, (int, float, str)):
+            raise InputError(getattr(hand, "path", None), f"retarget.{task}.{k}",
+                             f"expected {'true or false' if flag else 'a number or name'}, got {v!r}")
     return RetargetConfig(**{**pair, **{k: v for k, v in overrides.items() if v is not None}})
 
 

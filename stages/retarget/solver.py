@@ -87,6 +87,11 @@ class RetargetConfig:
     wall_weight: float = 0.0             # a contacting fingertip site one robot tip radius off the wall the
                                          # human pad touches from the side, along its normal (anchors.
                                          # wall_anchors) [cost/m^2]; 0: off (hand.yaml retarget.<task>)
+    wall_ramp_from_on: bool = False      # the wall term approached from where the tip is when its weight
+                                         # turns on (smoothstep over contact_lead + contact_ramp frames),
+                                         # not from where it was when the contact's window opened, which
+                                         # makes the palm jump at the switch (README "Fingertip walls");
+                                         # off: the shipped scissors-leap policy trained on the jump
     hang_every: int = 0                  # after the lift, the hand moved to hold the object at the demo's
                                          # pose where it physically hangs (hang.py), key frames every this
                                          # many frames; 0: off (hand.yaml retarget.<task>)
@@ -506,6 +511,15 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
     depth_progress[1:, held] = np.minimum(progress_k[1:, held], ramp[:, None])
     depth_w[0, held] = 0.0
     wall_w[0, held] = 0.0
+    # cfg.wall_ramp_from_on: the wall term's own approach, 0 -> 1 over the frames since its weight
+    # last turned on (its offset taken then, from the tip's place the frame before)
+    wall_progress = None
+    if cfg.wall_ramp_from_on and cfg.wall_weight > 0:
+        on = wall_w > 0
+        run = np.zeros((T, K))
+        for t in range(1, T):
+            run[t] = np.where(on[t] & on[t - 1], run[t - 1] + 1, 0.0)
+        wall_progress = np.where(on, smoothstep(run / float(cfg.contact_lead + cfg.contact_ramp)), 1.0)
     anchor_from = np.zeros((K, 3))
     wall_from = np.zeros((K, 3))
     start_gap = np.full(K, np.nan)
@@ -522,21 +536,26 @@ def retarget_interaction_mesh(model: SceneModel, hand, object_qpos: np.ndarray, 
             start_gap[opens] = solver.contact_distances(q_prev, [groups[k] for k in np.nonzero(opens)[0]])
             if anchors is not None:
                 anchor_from[opens] = kps[-1][opens] - anchors[t, opens]
-            if walls is not None:
+            if walls is not None and wall_progress is None:
                 wall_from[opens] = kps[-1][opens] - walls[t, opens]
         if t == 1 and held.any() and anchors is not None:
             anchor_from[held] = kps[-1][held] - anchors[t, held]
-            if walls is not None:
+            if walls is not None and wall_progress is None:
                 wall_from[held] = kps[-1][held] - walls[t, held]
+        if wall_progress is not None and t > 0:
+            turns_on = (wall_w[t] > 0) & (wall_w[t - 1] == 0)
+            wall_from[turns_on] = kps[-1][turns_on] - walls[t, turns_on]
         start_gap[~active[t] | (progress_k[t] >= 1.0)] = np.nan
         anchor_from[~active[t] | (depth_progress[t] >= 1.0)] = 0.0
-        wall_from[~active[t] | (depth_progress[t] >= 1.0)] = 0.0
+        wall_done = depth_progress[t] if wall_progress is None else wall_progress[t]
+        wall_from[~active[t] | (wall_done >= 1.0)] = 0.0
         depth = []
         lead = (1.0 - np.minimum(depth_progress[t], 1.0))[:, None]
         if depth_w[t].any():
             depth.append(DepthTask(anchors[t] + lead * anchor_from, anchor_dirs[t], depth_w[t]))
         if wall_w[t].any():
-            depth.append(DepthTask(walls[t] + lead * wall_from, wall_dirs[t], wall_w[t]))
+            wall_lead = (1.0 - np.minimum(wall_done, 1.0))[:, None]
+            depth.append(DepthTask(walls[t] + wall_lead * wall_from, wall_dirs[t], wall_w[t]))
         targets = np.where(np.isnan(start_gap), cfg.contact_target,
                            cfg.contact_target + (start_gap - cfg.contact_target) * (1.0 - progress_k[t]))
         # while approaching, the term reaches out to where the finger started (else a finger beyond
