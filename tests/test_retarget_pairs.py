@@ -175,6 +175,18 @@ def depth_deficit(res, inp, hand) -> tuple[float, float]:
     return tuple(float(x) for x in np.percentile(d, [50, 90]) * 1000)
 
 
+def scissors_leap_approach(motions):
+    """(scene, SceneModel, RetargetInputs) of LEAP scissors from 1 s before the approach ends to
+    0.3 s after: the fingers reaching the rings."""
+    m = motions["scissors"]
+    t1 = m.phases["approach"][1]
+    demo = demo_of(m, t1 - 1.0, t1 + 0.3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scene = build_scene("scissors", "leap")
+    return scene, SceneModel.from_scene(scene), prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, 120.0)
+
+
 @pytest.mark.slow
 def test_contact_onsets_are_approached_smoothly(motions):
     """LEAP scissors from before the fingers reach the rings: with the contacts approached ahead of
@@ -182,14 +194,7 @@ def test_contact_onsets_are_approached_smoothly(motions):
     onset (no lead, a 1-frame ramp, no release) is the jolt this replaced. The schedules are
     compared without the acceleration terms (which smooth an abrupt onset too); the default, with
     them, is as smooth."""
-    m = motions["scissors"]
-    t1 = m.phases["approach"][1]
-    demo = demo_of(m, t1 - 1.0, t1 + 0.3)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        scene = build_scene("scissors", "leap")
-    model = SceneModel.from_scene(scene)
-    inp = prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, 120.0)
+    scene, model, inp = scissors_leap_approach(motions)
     hr, hp = wrist_frame(inp.human_keypoints21)
     human_w, human_v = speeds(hp, Rotation.from_matrix(hr).as_quat()[:, [3, 0, 1, 2]])
     out = {}
@@ -220,16 +225,9 @@ def test_wall_term_ramped_from_its_switch_keeps_the_palm_from_jumping(motions):
     term's approach offset when its weight turns on (``wall_ramp_from_on``) instead of when the
     contact's window opened, much earlier, keeps the palm from jumping to the wall anchor at the
     switch (README "Fingertip walls", the known defect)."""
-    m = motions["scissors"]
-    t1 = m.phases["approach"][1]
-    demo = demo_of(m, t1 - 1.0, t1 + 0.3)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        scene = build_scene("scissors", "leap")
-    model = SceneModel.from_scene(scene)
+    scene, model, inp = scissors_leap_approach(motions)
     cfg = retarget_config("scissors", scene.cfg)
     assert cfg.wall_weight > 0 and not cfg.wall_ramp_from_on  # the shipped policy's reference
-    inp = prepare_inputs(demo, scene.obj, scene.cfg, scene.obj.scale, 120.0)
     v = {}
     for flag in (False, True):
         res = run_method("interaction-mesh", model, scene.cfg, inp, replace(cfg, wall_ramp_from_on=flag))
