@@ -245,22 +245,17 @@ def feedforward_cmd(reference, out, scene_path, env_config, knot, horizon, sampl
         ff = fwd.search(env, cfg, lambda n, _: bar.update(n - bar.n))
     record = fwd.summary(env, ff, cfg)
     data = {**art.data, "target_offset": fwd.per_frame(ff.offsets, ff.start_step, env.dec, env.T)}
-    inputs = [reference] + ([scene] if scene is not None else [])
+    inputs = [reference] + [p for p in (scene, env_config) if p is not None]
     config = {k: v for k, v in record.items() if k in fwd.FeedforwardConfig.__dataclass_fields__}
     with written_together():  # the reference and its plot: both previous or both new
         write_npz(out, KIND, data, provenance("retarget.feedforward", {**config, "env_config": env_config}, inputs,
                                               seed=cfg.seed), {**art.meta, "target_offset": record}, force=force)
         # (an existing PNG was refused above unless --force)
-        plot_feedforward(ff, env.env.dt, env.pickup_step, env.kp_term, env.alpha, _actuator_names(env.m), png, force=True)
+        plot_feedforward(ff, env.env.dt, env.pickup_step, env.kp_term, env.alpha,
+                         [env.m.actuator(a).name for a in range(env.m.nu)], png, force=True)
     click.echo(f"{out}: the feedforward keeps the object within {env.kp_term * 1e3:.0f} mm to policy step "
                f"{record['within_termination_to_step']} of {env.steps} ({record['refined_mean_error_mm']} mm mean; "
                f"without it to step {record['zero_offsets_within_termination_to_step']}); wrote {png}", err=True)
-
-
-def _actuator_names(m) -> list[str]:
-    import mujoco
-
-    return [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i) or str(i) for i in range(m.nu)]
 
 
 @main.command("compare")

@@ -3,7 +3,7 @@ the object along the demo in the tracking env's own physics, with no policy.
 
 A kinematic reference puts the fingertips where the human's were, on the object's surface; PD
 position control then presses with nothing (a MuJoCo contact pushes only inside its margin), and
-the object slides out of the grip at the lift (README "Why the zero-residual replay drops the
+the object slides out of the grip at the lift (README "Why the replayed reference drops the
 object"). The feedforward is what the targets must be instead, found by searching in simulation:
 a receding-horizon cross-entropy search over the offsets, within the residual's range (+-alpha per
 actuator), in plain MuJoCo on the env's model at nominal physics (`stages.env.plain.PlainEnv`).
