@@ -1,16 +1,20 @@
 #!/usr/bin/env bash
 # A clean copy of HEAD for a bare GPU machine, in .clean/ (git-ignored), with what the chains read
-# and git does not hold: runs/<pair>/reference.npz (from this checkout's runs/, `make all`) and a
+# and git does not hold: runs/<pair>/reference.npz (from this checkout's runs/, `make all`, or the
+# file PAIR:REFERENCE names, e.g. runs/<pair>/reference_ff.npz from `make feedforward`) and a
 # physics-only runs/<pair>/scene.xml (built here: the full scene names meshes by this machine's
 # paths, and a WUJI scene needs the vendor package, which the wheel kit lacks):
-#   bash benchmarks/gpu_checkout.sh PAIR ...
+#   bash benchmarks/gpu_checkout.sh PAIR[:REFERENCE.npz] ...
 # It links .clean/.whl to .whl/ (gpu_wheels.sh); carry .whl and .clean and run
-# benchmarks/gpu_train.sh from .clean/.
+# benchmarks/gpu_train.sh from .clean/. Remake it after every commit a link is to run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[[ $# -gt 0 ]] || { echo "usage: bash benchmarks/gpu_checkout.sh PAIR ..." >&2; exit 2; }
-for pair in "$@"; do
-  [[ -f runs/$pair/reference.npz ]] || { echo "runs/$pair/reference.npz: missing (make all TASK=${pair%-*} HAND=${pair#*-})" >&2; exit 2; }
+[[ $# -gt 0 ]] || { echo "usage: bash benchmarks/gpu_checkout.sh PAIR[:REFERENCE.npz] ..." >&2; exit 2; }
+for spec in "$@"; do
+  pair=${spec%%:*}
+  ref=runs/$pair/reference.npz
+  [[ $spec == *:* ]] && ref=${spec#*:}
+  [[ -f $ref ]] || { echo "$ref: missing (make all TASK=${pair%-*} HAND=${pair#*-})" >&2; exit 2; }
 done
 rm -rf .clean
 mkdir .clean
@@ -21,11 +25,17 @@ mkdir .clean
 git archive HEAD -- . ':!checkpoints' ':!policies' ':!tests' ':!benchmarks/results/*.png' | tar -x -C .clean
 # the commit whose code the links run: their record.json says it, and land_link.sh checks it
 git rev-parse HEAD > .clean/CHECKOUT
-for pair in "$@"; do
+pairs=()
+for spec in "$@"; do
+  pair=${spec%%:*}
+  ref=runs/$pair/reference.npz
+  [[ $spec == *:* ]] && ref=${spec#*:}
   mkdir -p ".clean/runs/$pair"
-  cp "runs/$pair/reference.npz" ".clean/runs/$pair/"
+  # the links read runs/<pair>/reference.npz, whatever file it came from (record.json keeps its sha256)
+  cp "$ref" ".clean/runs/$pair/reference.npz"
   (cd .clean && ../.venv/bin/python -m stages.scene.cli --task "${pair%-*}" --hand "${pair#*-}" --no-visual \
      --out "runs/$pair/scene.xml" --force)
+  pairs+=("$pair ($ref)")
 done
 ln -sfn ../.whl .clean/.whl
-echo ".clean: $(git rev-parse --short HEAD) with $*"
+echo ".clean: $(git rev-parse --short HEAD) with ${pairs[*]}"

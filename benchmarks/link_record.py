@@ -73,6 +73,8 @@ def main(argv=None) -> int:
     result = {"benchmark": f"the training links of {args.pair} (benchmarks/gpu_train.sh), its recipe as committed",
               "device": record["device"], "devices": sorted({link.get("device") or record["device"] for link in links}),
               "commit": args.commit, "last_command": record["command"],
+              # the reference the last link trained on, by content (None before run_record.py kept it)
+              "reference_sha256": record.get("reference_sha256"),
               "last_wall_s": record["wall_s"], "last_exit_code": record["exit_code"],
               # (entries before, after) the last link: equal where every program was a cache hit
               "last_compilation_cache_entries": record.get("compilation_cache_entries"),
