@@ -20,7 +20,6 @@ from dataclasses import asdict
 from pathlib import Path
 
 import mujoco
-import numpy as np
 from results_files import write_json
 
 from stages.env.plain import PlainEnv
@@ -49,9 +48,10 @@ def main() -> None:
         t0 = time.perf_counter()
         ff = fwd.search(env, cfg)
         rec = fwd.summary(env, ff, cfg)
-        over = np.flatnonzero(ff.zero_error > env.kp_term)
+        # the steps the zero offsets' episode lasts, the terminating one included
+        zero_steps = min(fwd.steps_within(ff.zero_error, env.kp_term) + 1, len(ff.zero_error))
         row = {"pickup_step": env.pickup_step, "start_step": ff.start_step, "of_steps": env.steps,
-               "zero_residual_steps": int(over[0]) + 1 if len(over) else len(ff.zero_error),
+               "zero_residual_steps": zero_steps,
                "refined_within_termination_to_step": rec["within_termination_to_step"],
                "refined_mean_error_until_then_mm": rec["refined_mean_error_mm"],
                "searched_to_step": ff.start_step + len(ff.error), "seconds": round(time.perf_counter() - t0, 1),

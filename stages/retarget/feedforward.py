@@ -59,7 +59,6 @@ class Feedforward:
     start_step: int            # first policy step the offsets act on
     error: np.ndarray          # (N,) per-step keypoint error with the offsets [m] (nominal physics)
     zero_error: np.ndarray     # (steps,) the same without them (no termination) [m]
-    knots: np.ndarray          # (K, nu) the committed knots, in units of alpha
 
 
 def start_step(env: PlainEnv, lead_s: float) -> int:
@@ -78,7 +77,7 @@ def search(env: PlainEnv, cfg: FeedforwardConfig, progress: Callable[[int, int],
         env.rollout(snap, 0, np.zeros((start, nu)), terminate=False)
         snap = env.snapshot()
     knot, horizon = cfg.knot, cfg.horizon
-    knots, errs, segs, n = [np.zeros(nu)], [], [], start
+    last, errs, segs, n = np.zeros(nu), [], [], start  # last: the last committed knot
     w = np.arange(1, horizon * knot + 1) / knot  # in knots from the last committed one
     idx = np.minimum(np.floor(w).astype(int), horizon)
     frac = (w - np.floor(w))[:, None]
@@ -94,23 +93,23 @@ def search(env: PlainEnv, cfg: FeedforwardConfig, progress: Callable[[int, int],
         for _ in range(cfg.iters):
             P = mu[None] + sd[None] * rng.standard_normal((cfg.samples, horizon, nu))
             P[0] = mu
-            cost = [np.minimum(env.rollout(snap, n, offsets(knots[-1], p, span), terminate=False), cfg.cap).mean()
+            cost = [np.minimum(env.rollout(snap, n, offsets(last, p, span), terminate=False), cfg.cap).mean()
                     + cfg.reg * np.mean(np.clip(p, -1, 1) ** 2) for p in P]
             elite = P[np.argsort(cost)[:ELITES]]
             mu, sd = 0.3 * mu + 0.7 * elite.mean(0), 0.3 * sd + 0.7 * elite.std(0) + 0.02
-        seg = offsets(knots[-1], mu, span)[:knot]
+        seg = offsets(last, mu, span)[:knot]
         e = env.rollout(snap, n, seg, terminate=False)
         errs.extend(e.tolist())
         segs.append(seg)
         snap, n = env.snapshot(), n + len(seg)
-        knots.append(np.clip(mu[0], -1, 1))
+        last = np.clip(mu[0], -1, 1)
         mu = np.vstack([mu[1:], mu[-1:]])
         if progress is not None:
             progress(n, env.steps)
         if e[-1] > cfg.lost:
             break
     return Feedforward(offsets=np.vstack(segs) if segs else np.zeros((0, nu)), start_step=start,
-                       error=np.asarray(errs), zero_error=zero, knots=np.array(knots))
+                       error=np.asarray(errs), zero_error=zero)
 
 
 def per_frame(offsets: np.ndarray, start: int, decimation: int, frames: int) -> np.ndarray:
@@ -124,19 +123,18 @@ def per_frame(offsets: np.ndarray, start: int, decimation: int, frames: int) -> 
                      for k in range(offsets.shape[1])], axis=1)
 
 
-def within_termination(ff: Feedforward, limit: float) -> int:
-    """Policy steps from ``start_step`` the offsets keep the keypoint error at or under ``limit``."""
-    over = np.flatnonzero(ff.error > limit)
-    return int(over[0]) if len(over) else len(ff.error)
+def steps_within(error: np.ndarray, limit: float) -> int:
+    """How many steps from the first a per-step error stays at or under ``limit``."""
+    over = np.flatnonzero(error > limit)
+    return int(over[0]) if len(over) else len(error)
 
 
 def summary(env: PlainEnv, ff: Feedforward, cfg: FeedforwardConfig) -> dict:
     """The reference's ``meta.target_offset`` record: the settings and what the search reached."""
-    kept = within_termination(ff, env.kp_term)
-    over = np.flatnonzero(ff.zero_error > env.kp_term)
+    kept = steps_within(ff.error, env.kp_term)
     return {"source": "regrind-retarget feedforward", **asdict(cfg), "start_step": ff.start_step,
             "pickup_step": env.pickup_step, "of_steps": env.steps,
             "within_termination_to_step": ff.start_step + kept,
             "refined_mean_error_mm": round(1e3 * float(ff.error[:kept].mean()), 1) if kept else None,
-            "zero_offsets_within_termination_to_step": int(over[0]) if len(over) else len(ff.zero_error),
+            "zero_offsets_within_termination_to_step": steps_within(ff.zero_error, env.kp_term),
             "error_mm": [round(1e3 * float(e), 2) for e in ff.error]}
