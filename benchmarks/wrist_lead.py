@@ -19,14 +19,15 @@ import mujoco
 import numpy as np
 
 from stages.common.artifacts import provenance, read_npz, write_npz
+from stages.common.models.scene import WRIST_JOINTS
 
 
 def wrist_lead(m: mujoco.MjModel, qpos: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(T, nu) target offsets: (kv / kp) dq/dt on the actuators of joints named wrist_*, else 0."""
+    """(T, nu) target offsets: (kv / kp) dq/dt on the wrist joints' actuators (WRIST_JOINTS), else 0."""
     off = np.zeros((len(qpos), m.nu))
     for a in range(m.nu):
         j = int(m.actuator_trnid[a, 0])
-        if not (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or "").startswith("wrist"):
+        if m.joint(j).name not in WRIST_JOINTS:
             continue
         kp, kv = float(m.actuator_gainprm[a, 0]), -float(m.actuator_biasprm[a, 2])
         off[:, a] = kv / kp * np.gradient(qpos[:, m.jnt_qposadr[j]], t)
