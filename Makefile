@@ -14,6 +14,12 @@ TRIANGULATE_OPTS ?= --smooth savgol
 RETARGET_OPTS ?=
 AUGMENT_OPTS ?=
 
+# the pair's policy trains, is evaluated and deployed on the reference with its open-loop feedforward
+# (reference_ff.npz, below) where its env recipe says `feedforward: {train_on: true}`
+# (stages/env/configs/<task>-<hand>.yaml; regrind-train refuses it a reference without one), and
+# then `all` builds that one too
+FF_TRAIN := $(shell grep -sqE 'train_on:[[:space:]]*true' stages/env/configs/$(TASK)-$(HAND).yaml && echo yes)
+
 # stages that exist in this checkout; `all` builds what they produce
 have = $(wildcard stages/$(1)/cli.py)
 ALL_TARGETS := $(if $(call have,synth),$(RUN)/capture/capture.json) \
@@ -21,7 +27,8 @@ ALL_TARGETS := $(if $(call have,synth),$(RUN)/capture/capture.json) \
                $(if $(call have,triangulate),$(RUN)/demo3d.mcap) \
                $(if $(call have,scene),$(RUN)/scene.xml) \
                $(if $(call have,retarget),$(RUN)/reference.npz) \
-               $(if $(call have,augment),$(RUN)/augment.npz)
+               $(if $(call have,augment),$(RUN)/augment.npz) \
+               $(if $(FF_TRAIN),$(RUN)/reference_ff.npz)
 
 SRC = $(shell find stages schemas assets -type f \( -name '*.py' -o -name '*.json' -o -name '*.yaml' -o -name '*.xml' \) 2>/dev/null)
 # a stage depends on its own modules, the shared ones and the task scripts (stages/tasks: the synthetic
@@ -104,12 +111,13 @@ render: $(RUN)/reference.mp4
 $(RUN)/reference.mp4: $(RUN)/reference.npz $(call stage_src,render)
 	$(BIN)/regrind-render $< --out $@ --force $(RENDER_OPTS)
 
-# the reference's open-loop feedforward (not part of `all`; `regrind-retarget feedforward`, README
-# "An open-loop feedforward in the reference"): runs/<task>-<hand>/reference_ff.npz, the reference
-# with target offsets searched in the env's physics (the recipe's feedforward section; minutes on
-# CPU). The policy stages below train, evaluate and deploy on TRAIN_REF: make train
-# TRAIN_REF=runs/<task>-<hand>/reference_ff.npz trains on it.
-TRAIN_REF ?= $(RUN)/reference.npz
+# the reference's open-loop feedforward (`regrind-retarget feedforward`, README "An open-loop
+# feedforward in the reference"; part of `all` for a pair that trains on it, FF_TRAIN above):
+# runs/<task>-<hand>/reference_ff.npz, the reference with target offsets searched in the env's
+# physics (the recipe's feedforward section; minutes on CPU). The policy stages below train,
+# evaluate and deploy on TRAIN_REF: that one where the recipe trains on it, else reference.npz
+# (make train TRAIN_REF=... picks another).
+TRAIN_REF ?= $(if $(FF_TRAIN),$(RUN)/reference_ff.npz,$(RUN)/reference.npz)
 FEEDFORWARD_OPTS ?=
 .PHONY: feedforward
 feedforward: $(RUN)/reference_ff.npz

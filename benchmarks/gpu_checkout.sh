@@ -1,18 +1,24 @@
 #!/usr/bin/env bash
 # A clean copy of HEAD for a bare GPU machine, in .clean/ (git-ignored), with what the chains read
-# and git does not hold: runs/<pair>/reference.npz (from this checkout's runs/, `make all`, or the
-# file PAIR:REFERENCE names, e.g. runs/<pair>/reference_ff.npz from `make feedforward`) and a
-# physics-only runs/<pair>/scene.xml (built here: the full scene names meshes by this machine's
-# paths, and a WUJI scene needs the vendor package, which the wheel kit lacks):
+# and git does not hold: runs/<pair>/reference.npz (from this checkout's runs/, `make all`: its
+# reference_ff.npz where the pair's recipe trains on that, else its reference.npz; or the file
+# PAIR:REFERENCE names) and a physics-only runs/<pair>/scene.xml (built here: the full scene names
+# meshes by this machine's paths, and a WUJI scene needs the vendor package, which the wheel kit lacks):
 #   bash benchmarks/gpu_checkout.sh PAIR[:REFERENCE.npz] ...
 # It links .clean/.whl to .whl/ (gpu_wheels.sh); carry .whl and .clean and run
 # benchmarks/gpu_train.sh from .clean/. Remake it after every commit a link is to run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [[ $# -gt 0 ]] || { echo "usage: bash benchmarks/gpu_checkout.sh PAIR[:REFERENCE.npz] ..." >&2; exit 2; }
+# a pair's default reference: the one with its feedforward where its recipe trains on that (the
+# Makefile's FF_TRAIN), else make all's
+default_ref() {
+  if grep -sqE 'train_on:[[:space:]]*true' "stages/env/configs/$1.yaml"; then echo "runs/$1/reference_ff.npz"
+  else echo "runs/$1/reference.npz"; fi
+}
 for spec in "$@"; do
   pair=${spec%%:*}
-  ref=runs/$pair/reference.npz
+  ref=$(default_ref "$pair")
   [[ $spec == *:* ]] && ref=${spec#*:}
   [[ -f $ref ]] || { echo "$ref: missing (make all TASK=${pair%-*} HAND=${pair#*-})" >&2; exit 2; }
 done
@@ -28,7 +34,7 @@ git rev-parse HEAD > .clean/CHECKOUT
 pairs=()
 for spec in "$@"; do
   pair=${spec%%:*}
-  ref=runs/$pair/reference.npz
+  ref=$(default_ref "$pair")
   [[ $spec == *:* ]] && ref=${spec#*:}
   mkdir -p ".clean/runs/$pair"
   # the links read runs/<pair>/reference.npz, whatever file it came from (record.json keeps its sha256)

@@ -768,6 +768,37 @@ def test_make_checks_the_pair_and_sets_up_the_environment_first(tmp_path):
     assert not venv.exists()
 
 
+def test_a_pair_that_trains_on_its_feedforward_gets_it_from_make_and_train_refuses_the_bare_reference(tmp_path, pairs):
+    """scissors-leap's recipe says feedforward.train_on: `make all` builds reference_ff.npz and the
+    policy targets read it (screwdriver-leap's: neither); regrind-train refuses it the reference
+    without target_offset before it compiles anything."""
+    import os
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    from stages.env.config import load_config
+    from stages.train.cli import main as train
+
+    assert load_config("scissors", "leap").feedforward.train_on
+    assert not load_config("screwdriver", "leap").feedforward.train_on
+    d, scenes = pairs
+    refused(tmp_path, train, [d / "reference.npz", "--out", tmp_path / "policy", "--scene", scenes[("scissors", "leap")]],
+            "reference.npz", "target_offset", "feedforward.train_on", "make feedforward")
+    if shutil.which("make") is None:
+        pytest.skip("no make")
+    root = Path(__file__).resolve().parents[1]
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS", "MAKEOVERRIDES")}
+    for task, ff in (("scissors", True), ("screwdriver", False)):
+        run = tmp_path / task  # (nothing built there: make -n prints every stage's command)
+        common = [f"TASK={task}", "HAND=leap", f"RUN={run}", f"VENV={tmp_path / 'venv'}"]
+        out = {goal: subprocess.run(["make", "-n", goal, *common], cwd=root, capture_output=True, text=True,
+                                    env=env).stdout for goal in ("all", "evaluate")}
+        assert (f"--out {run}/reference_ff.npz" in out["all"]) is ff, out["all"]
+        ev = [ln for ln in out["evaluate"].splitlines() if "regrind-evaluate" in ln]
+        assert len(ev) == 1 and ev[0].split()[1] == f"{run}/{'reference_ff' if ff else 'reference'}.npz", ev
+
+
 def test_config_values_of_wrong_type_or_range_are_refused(tmp_path, pairs):
     """Env and PPO config overrides: a type and a range per key, refused before any work (train
     leaves no policy folder, no metrics.jsonl.partial); an unknown key or a YAML error is one line too."""

@@ -114,8 +114,11 @@ def default_config(task: str, hand: str | Path) -> ConfigDict:
                                 zero_below=0.0, success_error=0.02, pickup_gate=False))
     # the search of a reference's open-loop feedforward (`regrind-retarget feedforward`, `make
     # feedforward`; stages/retarget/feedforward.py), in this env's physics; the env itself reads
-    # only the reference's target_offset
-    c.feedforward = ConfigDict(dict(knot=4, horizon=8, samples=64, iters=6, lead_s=0.75))
+    # only the reference's target_offset. train_on: the pair's policy trains (and is evaluated and
+    # deployed) on the reference with its feedforward, runs/<pair>/reference_ff.npz: `make all`
+    # builds it, the Makefile's TRAIN_REF defaults to it and regrind-train refuses a reference
+    # without target_offset
+    c.feedforward = ConfigDict(dict(knot=4, horizon=8, samples=64, iters=6, lead_s=0.75, train_on=False))
     c.obs = ConfigDict(dict(pos_noise=0.002, rot_noise=0.02, joint_noise=0.02, max_lag=2))
     c.success = ConfigDict(dict(spec.success))  # the task's criterion (its module's env_success hooks)
     for where, over in (("env", he.overrides), (f"env.tasks.{task}", he.task_overrides)):
