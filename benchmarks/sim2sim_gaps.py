@@ -3,6 +3,7 @@ the Makefile's hidden sim-to-sim gap alone, and the whole gap: how far the polic
 of MJX and what breaks it.
 
     python benchmarks/sim2sim_gaps.py checkpoints/screwdriver-leap/policy.npz runs/screwdriver-leap [--seeds 2] [--label L]
+        [--reference runs/<pair>/reference_ff.npz]   # the reference the policy trained on (default RUN/reference.npz)
 
 Writes ``benchmarks/results/sim2sim_gaps_<pair>[_<label>].json`` (per gap: successes over the
 seeds, ticks whose targets the safety layer clamped); a label names the
@@ -34,15 +35,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("policy", type=Path)
     ap.add_argument("run", type=Path, help="runs/<pair> with reference.npz and scene.xml")
+    ap.add_argument("--reference", type=Path, default=None,
+                    help="the reference the policy trained on (default: RUN/reference.npz)")
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--label", default=None, help="names the output (sim2sim_gaps_<pair>_<label>.json)")
     args = ap.parse_args()
+    reference = args.reference or args.run / "reference.npz"
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, gap in GAPS.items():
             wins, clamped = 0, []
             for seed in range(args.seeds):
-                _, s = run_policy(args.policy, args.run / "reference.npz", args.run / "scene.xml",
+                _, s = run_policy(args.policy, reference, args.run / "scene.xml",
                                   Path(tmp) / f"{seed}.mcap", gaps=SimGaps(**gap), seed=seed, force=True)
                 wins += bool(s["success"])
                 clamped.append(int(s["clamped_ticks"]))
@@ -52,7 +56,7 @@ def main() -> None:
     label = f"_{args.label}" if args.label else ""
     out = RESULTS / f"sim2sim_gaps_{args.run.name.replace('-', '_')}{label}.json"
     write_json(out, {"benchmark": "a policy in deploy's sim backend under the sim-to-sim gap's elements",
-                     "policy": str(args.policy), "pair": args.run.name, "machine": platform.machine(), "results": rows})
+                     "policy": str(args.policy), "reference": str(reference), "pair": args.run.name, "machine": platform.machine(), "results": rows})
     print(f"wrote {out}")
 
 

@@ -768,7 +768,10 @@ def _make_all(run, sig=None, name=None, seed=0, frames=8):
     """`make all` into the folder ``run`` with tiny stage options (optionally signalled, see
     `run_killed`), in a clean make environment (no MAKEFLAGS of a `make test` around it)."""
     args = ["make", "all", f"RUN={run}", f"SEED={seed}", "SYNTH_OPTS=--duration 2 --cameras 2 --no-preview --quiet",
-            f"RETARGET_OPTS=--method ik --frames {frames}", "AUGMENT_OPTS=--num 2"]
+            f"RETARGET_OPTS=--method ik --frames {frames}", "AUGMENT_OPTS=--num 2",
+            # (no feedforward: an IK reference of 8 frames has no contacts to search it on, and
+            # the search is minutes; its own writes are tests/test_feedforward.py's)
+            "FF_TRAIN="]
     env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS", "MAKEOVERRIDES")}
     return run_killed(args, sig, name, timeout=300, env=env)
 

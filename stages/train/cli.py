@@ -82,12 +82,6 @@ def main(reference: Path, out: Path, scene: Path | None, env_config: tuple[Path,
     bundle = read_policy(resume) if resume is not None else None
     if bundle is not None:
         check_policy_pair(resume, bundle.meta, task, hand, f"the reference {reference}")
-    # a recipe tuned on the feedforward's targets learns another skill on the bare reference (a
-    # chain once spent 24 GPU-minutes so): refuse it before any compilation
-    if env_cfg.feedforward.train_on and "target_offset" not in meta:
-        raise InputError(reference, "target_offset", f"missing; the {task}-{hand} recipe trains on the "
-                         "reference with its feedforward (feedforward.train_on): make feedforward, or "
-                         "regrind-retarget feedforward REFERENCE --out reference_ff.npz")
     res = train_policy(task, hand, reference, out, env_cfg, ppo_cfg, scene_xml=scene, seed=seed, resume=bundle,
                        force=force, log=click.echo, max_walltime_s=max_walltime, chain=chain,
                        devices=devices)

@@ -148,6 +148,20 @@ def _bundle_meta(task, hand, network, env_cfg, ppo_cfg, env_steps, complete, met
     return meta
 
 
+def check_training_reference(reference: str | Path, env_cfg: ConfigDict, pair: str) -> None:
+    """A recipe that trains on the reference with its feedforward (``feedforward.train_on``) is
+    given one with ``target_offset``: on the bare reference it would learn another skill (a chain
+    once spent 24 GPU-minutes so), so it is refused before anything compiles."""
+    if not env_cfg.get("feedforward", {}).get("train_on", False):
+        return
+    from stages.common.artifacts import read_npz
+
+    if "target_offset" not in read_npz(reference, "reference").meta:
+        raise InputError(reference, "target_offset", f"missing; the {pair} recipe trains on the reference with "
+                         "its feedforward (feedforward.train_on): make feedforward, or regrind-retarget "
+                         "feedforward REFERENCE --out reference_ff.npz")
+
+
 def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Path, env_cfg: ConfigDict,
                  ppo_cfg: ConfigDict, scene_xml: str | Path | None = None, seed: int = 0,
                  resume: PolicyBundle | None = None, force: bool = False,
@@ -194,6 +208,7 @@ def train_policy(task: str, hand: str, reference: str | Path, out_dir: str | Pat
         # an existing bundle is kept unless force; a resumed bundle is never the output
         check_output(policy_path, force, ".npz", inputs=[reference] + ([resume.path] if resume is not None else []))
         check_output(out_dir / "training.png", force)
+    check_training_reference(reference, env_cfg, f"{task}-{hand}")
     force = force or chain
     log(f"training {task}-{hand}: {ppo_cfg.num_timesteps:,d} steps, {ppo_cfg.num_envs} envs, "
         f"{ppo_cfg.num_evals} evaluations -> {out_dir}")
