@@ -17,7 +17,10 @@ WUJI_ONLY = {"action": {"alpha_finger": 0.3}}
 # what a LEAP env recipe sets otherwise than the WUJI one: screwdriver-leap's squeeze in the targets
 # (WUJI's vendor servos turn a 3-5 mm squeeze into no lift: README "A squeeze in the targets") and
 # the support's start it allows (the squeezed zero residual passes the success gate down to 0.05)
-LEAP_ONLY = {"screwdriver": {"action": {"squeeze": 0.003}, "support": {"start": 0.1}}}
+# and scissors-leap's training on its feedforward reference (the search finds none for WUJI's
+# scissors: they drop at the pickup, step 76 of 240, with or without it; README "Training recipe per pair")
+LEAP_ONLY = {"screwdriver": {"action": {"squeeze": 0.003}, "support": {"start": 0.1}},
+             "scissors": {"feedforward": {"train_on": True}}}
 
 
 def _yaml(path):
