@@ -17,7 +17,8 @@ AUGMENT_OPTS ?=
 # the pair's policy trains, is evaluated and deployed on the reference with its open-loop feedforward
 # (reference_ff.npz, below) where its env recipe says `feedforward: {train_on: true}`
 # (stages/env/configs/<task>-<hand>.yaml; regrind-train refuses it a reference without one), and
-# then `all` builds that one too
+# then `all` builds that one too. (Read with grep, so no comment there may spell the key with a
+# true value: tests/test_bad_input.py checks that make and the recipe loader agree for every pair.)
 FF_TRAIN := $(shell grep -sqE 'train_on:[[:space:]]*true' stages/env/configs/$(TASK)-$(HAND).yaml && echo yes)
 
 # stages that exist in this checkout; `all` builds what they produce

@@ -789,9 +789,11 @@ def test_a_pair_that_trains_on_its_feedforward_gets_it_from_make_and_train_refus
         pytest.skip("no make")
     root = Path(__file__).resolve().parents[1]
     env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS", "MAKEOVERRIDES")}
-    for task, ff in (("scissors", True), ("screwdriver", False)):
-        run = tmp_path / task  # (nothing built there: make -n prints every stage's command)
-        common = [f"TASK={task}", "HAND=leap", f"RUN={run}", f"VENV={tmp_path / 'venv'}"]
+    # make reads the switch with grep: it agrees with the recipe loader for every pair
+    for task, hand in (("scissors", "leap"), ("screwdriver", "leap"), ("scissors", "wuji"), ("screwdriver", "wuji")):
+        ff = bool(load_config(task, hand).feedforward.train_on)
+        run = tmp_path / f"{task}-{hand}"  # (nothing built there: make -n prints every stage's command)
+        common = [f"TASK={task}", f"HAND={hand}", f"RUN={run}", f"VENV={tmp_path / 'venv'}"]
         out = {goal: subprocess.run(["make", "-n", goal, *common], cwd=root, capture_output=True, text=True,
                                     env=env).stdout for goal in ("all", "evaluate")}
         assert (f"--out {run}/reference_ff.npz" in out["all"]) is ff, out["all"]
