@@ -17,9 +17,8 @@ AUGMENT_OPTS ?=
 # the pair's policy trains, is evaluated and deployed on the reference with its open-loop feedforward
 # (reference_ff.npz, below) where its env recipe says `feedforward: {train_on: true}`
 # (stages/env/configs/<task>-<hand>.yaml; regrind-train refuses it a reference without one), and
-# then `all` builds that one too. (Read with grep, so no comment there may spell the key with a
-# true value: tests/test_bad_input.py checks that make and the recipe loader agree for every pair.)
-FF_TRAIN := $(shell grep -sqE 'train_on:[[:space:]]*true' stages/env/configs/$(TASK)-$(HAND).yaml && echo yes)
+# then `all` builds that one too
+FF_TRAIN := $(shell sh stages/env/trains_on_feedforward.sh $(TASK)-$(HAND) && echo yes)
 
 # stages that exist in this checkout; `all` builds what they produce
 have = $(wildcard stages/$(1)/cli.py)
@@ -51,7 +50,7 @@ help:
 	@echo "make feedforward                    the reference with an open-loop feedforward -> runs/<task>-<hand>/reference_ff.npz"
 	@echo "make train TASK=scissors HAND=leap  residual PPO (GPU) as a chain of TRAIN_LINK_S-second links -> runs/<task>-<hand>/policy/"
 	@echo "make train-link                     one link of that chain (TRAIN_FROM=checkpoint.npz to start from one)"
-	@echo "make evaluate / make replay         the policy / the bare reference in N env episodes -> evaluation.json / replay.json"
+	@echo "make evaluate / make replay         the policy / TRAIN_REF's targets alone (no policy) in N env episodes -> evaluation.json / replay.json"
 	@echo "make deploy-sim                     the policy through regrind-deploy's sim backend -> deploy_sim.mcap (DEPLOY_OPTS=...)"
 	@echo "make sim2sim                        success under a hidden gap before/after sysid-informed retraining (needs a policy)"
 
@@ -123,7 +122,7 @@ FEEDFORWARD_OPTS ?=
 .PHONY: feedforward
 feedforward: $(RUN)/reference_ff.npz
 
-$(RUN)/reference_ff.npz: $(RUN)/reference.npz $(RUN)/scene.xml $(call stage_src,retarget) $(wildcard stages/env/*.py stages/env/configs/*.yaml)
+$(RUN)/reference_ff.npz: $(RUN)/reference.npz $(RUN)/scene.xml $(call stage_src,retarget) $(wildcard stages/env/*.py stages/env/configs/$(TASK)-$(HAND).yaml)
 	$(BIN)/regrind-retarget feedforward $< --scene $(RUN)/scene.xml --out $@ --seed $(SEED) --force $(FEEDFORWARD_OPTS)
 
 # residual PPO on a GPU (not part of `all`): runs/<task>-<hand>/policy/{policy.npz,metrics.jsonl,training.png},
@@ -145,8 +144,9 @@ train: $(TRAIN_REF) $(RUN)/scene.xml
 train-link: $(TRAIN_REF) $(RUN)/scene.xml
 	$(TRAIN_LINK)
 
-# N episodes in the tracking env: the trained policy (evaluation.json) or the bare reference
-# replayed by the PD controllers (replay.json, runs on CPU: where does the reference break?).
+# N episodes in the tracking env: the trained policy (evaluation.json) or TRAIN_REF's targets
+# alone, replayed by the PD controllers with no policy (replay.json, runs on CPU: where does the
+# reference break?).
 # The policy judged: runs/<task>-<hand>/policy/policy.npz if trained here, else the one shipped in
 # policies/<task>-<hand>/.
 EVAL_OPTS ?=

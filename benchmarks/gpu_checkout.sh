@@ -13,7 +13,7 @@ cd "$(dirname "$0")/.."
 # a pair's default reference: the one with its feedforward where its recipe trains on that (the
 # Makefile's FF_TRAIN), else make all's
 default_ref() {
-  if grep -sqE 'train_on:[[:space:]]*true' "stages/env/configs/$1.yaml"; then echo "runs/$1/reference_ff.npz"
+  if sh stages/env/trains_on_feedforward.sh "$1"; then echo "runs/$1/reference_ff.npz"
   else echo "runs/$1/reference.npz"; fi
 }
 for spec in "$@"; do

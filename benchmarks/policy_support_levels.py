@@ -67,12 +67,14 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--zero-residual", action="store_true", help="the zero residual in the policy's env config")
+    ap.add_argument("--reference", type=Path, default=None,
+                    help="the reference the policy trained on (default: the pair's training reference in RUN)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     prepare_jax()
     from stages.common.policy import make_brax_policy, read_policy
     from stages.common.ppo_config import default_ppo_config, eval_env_config
-    from stages.env.config import ConfigDict, apply_overrides
+    from stages.env.config import ConfigDict, apply_overrides, training_reference
     from stages.env.factory import make_env
     from stages.evaluate.evaluate import reward_terms_per_step
 
@@ -82,7 +84,8 @@ def main() -> None:
     ppo_cfg = ConfigDict({**default_ppo_config(task, hand).to_dict(), **bundle.meta["ppo_config"]}, type_safe=False)
     cfg = apply_overrides(eval_env_config(env_cfg, ppo_cfg), {"augment": {"enabled": False},
                                                              "support": {"enabled": True, "adaptive": False}})
-    env = make_env(task, hand, scene_xml=args.run / "scene.xml", reference=args.run / "reference.npz", cfg=cfg)
+    reference = args.reference or training_reference(args.run, task, hand)
+    env = make_env(task, hand, scene_xml=args.run / "scene.xml", reference=reference, cfg=cfg)
     policy = None if args.zero_residual else make_brax_policy(bundle.network, bundle.brax_params(), deterministic=True)
     t0 = time.time()
     r = rollouts_at_levels(env, policy, args.levels, args.episodes, args.seed)
@@ -91,7 +94,7 @@ def main() -> None:
     m = env.mj_model
     obj = np.asarray(env.layout.object_geoms)
     tips = [i for i in range(m.ngeom) if m.geom(i).name.endswith("_tip") and i not in set(obj.tolist())]
-    ref = np.load(args.run / "reference.npz", allow_pickle=True)
+    ref = np.load(reference, allow_pickle=True)
     mask = np.asarray(ref["contact_mask"]).any(axis=1)
     dec = int(cfg.sim.decimation)
     pickup = int(round(float(env.ref.t_pickup) / float(env.dt)))

@@ -3,7 +3,7 @@ the Makefile's hidden sim-to-sim gap alone, and the whole gap: how far the polic
 of MJX and what breaks it.
 
     python benchmarks/sim2sim_gaps.py checkpoints/screwdriver-leap/policy.npz runs/screwdriver-leap [--seeds 2] [--label L]
-        [--reference runs/<pair>/reference_ff.npz]   # the reference the policy trained on (default RUN/reference.npz)
+        [--reference REF.npz]   # the reference the policy trained on (default: the pair's training reference in RUN)
 
 Writes ``benchmarks/results/sim2sim_gaps_<pair>[_<label>].json`` (per gap: successes over the
 seeds, ticks whose targets the safety layer clamped); a label names the
@@ -19,8 +19,10 @@ from pathlib import Path
 
 from results_files import write_json
 
+from stages.common.policy import read_policy
 from stages.deploy.deploy import run_policy
 from stages.deploy.sim import SimGaps
+from stages.env.config import training_reference
 
 RESULTS = Path(__file__).resolve().parent / "results"
 # the Makefile's GAP (--delay 2 --kp-scale 0.8 --kd-scale 0.8 --friction-scale 0.7), whole and by element
@@ -36,11 +38,13 @@ def main() -> None:
     ap.add_argument("policy", type=Path)
     ap.add_argument("run", type=Path, help="runs/<pair> with reference.npz and scene.xml")
     ap.add_argument("--reference", type=Path, default=None,
-                    help="the reference the policy trained on (default: RUN/reference.npz)")
+                    help="the reference the policy trained on (default: the pair's in RUN, reference_ff.npz "
+                         "where its recipe trains on the feedforward, else reference.npz)")
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--label", default=None, help="names the output (sim2sim_gaps_<pair>_<label>.json)")
     args = ap.parse_args()
-    reference = args.reference or args.run / "reference.npz"
+    meta = read_policy(args.policy).meta
+    reference = args.reference or training_reference(args.run, meta["task"], meta["hand"])
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, gap in GAPS.items():

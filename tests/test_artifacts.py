@@ -463,3 +463,36 @@ def test_force_replaces_an_xml_file_only_when_its_root_is_mujoco(tmp_path):
     for name in other:
         with pytest.raises(InputError, match="not a file this stage writes; --force replaces only an MJCF scene file"):
             check_output(tmp_path / name, True, ".xml")
+
+
+def test_a_killed_writers_temporary_files_go_though_its_pid_names_another_process(tmp_path):
+    """A temporary file named by a pid that now names a process started after the file (pids are
+    reused: a killed `make all`'s stage's files outlived it once), or a zombie (exited, not reaped),
+    is a dead writer's and is removed; one named by a running process that started before it is
+    kept."""
+    import subprocess
+    import time
+
+    from stages.common.artifacts import _alive, remove_stale_temps
+
+    if not Path("/proc/self/stat").exists():
+        pytest.skip("no /proc")
+    out = tmp_path / "augment.npz"
+    mine = tmp_path / f".augment.npz.{__import__('os').getpid()}.abc123.tmp"
+    mine.write_bytes(b"partial")
+    zombie = subprocess.Popen([sys.executable, "-c", "pass"])
+    while Path(f"/proc/{zombie.pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z":
+        time.sleep(0.01)  # exited, and nobody has waited for it
+    dead = tmp_path / f".augment.npz.{zombie.pid}.def456.tmp"
+    dead.write_bytes(b"partial")
+    remove_stale_temps(out)
+    assert mine.exists() and not dead.exists()
+    zombie.wait()
+    # a pid whose process started after the file was last changed is another process's
+    newer = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        assert _alive(newer.pid) and _alive(newer.pid, since=time.time() + 1.0)
+        assert not _alive(newer.pid, since=time.time() - 5.0)
+    finally:
+        newer.kill()
+        newer.wait()

@@ -777,7 +777,7 @@ def test_a_pair_that_trains_on_its_feedforward_gets_it_from_make_and_train_refus
     import subprocess
     from pathlib import Path
 
-    from stages.env.config import load_config
+    from stages.env.config import load_config, training_reference
     from stages.train.cli import main as train
 
     assert load_config("scissors", "leap").feedforward.train_on
@@ -799,6 +799,7 @@ def test_a_pair_that_trains_on_its_feedforward_gets_it_from_make_and_train_refus
         assert (f"--out {run}/reference_ff.npz" in out["all"]) is ff, out["all"]
         ev = [ln for ln in out["evaluate"].splitlines() if "regrind-evaluate" in ln]
         assert len(ev) == 1 and ev[0].split()[1] == f"{run}/{'reference_ff' if ff else 'reference'}.npz", ev
+        assert str(training_reference(run, task, hand)) == ev[0].split()[1]  # the benchmarks' default
 
 
 def test_config_values_of_wrong_type_or_range_are_refused(tmp_path, pairs):

@@ -374,7 +374,7 @@ def finish_interrupted_writes(folder: str | Path) -> None:
     pat = re.compile(rf"\..+\.(\d+){re.escape(_JOURNAL_SUFFIX)}(\.tmp)?")
     for p in sorted(folder.iterdir()):
         mt = pat.fullmatch(p.name)
-        if mt is None or _alive(int(mt.group(1))):
+        if mt is None or _alive(int(mt.group(1)), _changed_at(p)):
             continue
         if mt.group(2):  # a journal not yet in place: nothing was renamed
             p.unlink(missing_ok=True)
@@ -397,14 +397,47 @@ def temp_prefix(path: str | Path) -> str:
     return f".{Path(path).name}.{os.getpid()}."
 
 
-def _alive(pid: int) -> bool:
+def _alive(pid: int, since: float | None = None) -> bool:
+    """Whether the process ``pid`` that named a temporary file may still be writing it. Not where
+    no process has that pid, nor where it is a zombie (killed, not yet reaped), nor where it
+    started after ``since`` (the file's st_ctime, which its writer's create or rename set): pids
+    are reused (32768 of them on many Linux machines), and a killed writer's pid soon names
+    another process, which would keep its files forever."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:  # another user's process
+        pass
+    started = _process_start(pid)
+    if started is None:  # (no /proc to ask: trust the pid)
         return True
-    return True
+    if started == "zombie":
+        return False
+    return since is None or started <= since
+
+
+def _changed_at(p: Path) -> float | None:
+    try:
+        return p.lstat().st_ctime
+    except OSError:
+        return None
+
+
+def _process_start(pid: int) -> float | str | None:
+    """When process ``pid`` started (epoch seconds, rounded down: the boot time counts in whole
+    seconds, so never later than the truth), "zombie" for one that has exited, None where /proc
+    cannot say."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        boot = next(float(ln.split()[1]) for ln in Path("/proc/stat").read_text().splitlines()
+                    if ln.startswith("btime "))
+        fields = stat.rsplit(")", 1)[1].split()  # after "pid (comm)": state is field 3, starttime 22
+        if fields[0] == "Z":
+            return "zombie"
+        return boot + int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
 
 
 def remove_stale_temps(path: str | Path) -> None:
@@ -423,7 +456,7 @@ def remove_stale_temps(path: str | Path) -> None:
     pat = re.compile(rf"\.{re.escape(path.name)}\.(?:old\.(\d+)|(\d+)\.[a-z0-9_]+\.tmp)")
     for p in path.parent.iterdir():
         mt = pat.fullmatch(p.name)
-        if mt is None or _alive(int(mt.group(1) or mt.group(2))):
+        if mt is None or _alive(int(mt.group(1) or mt.group(2)), _changed_at(p)):
             continue
         if mt.group(1) and p.is_dir() and not path.exists():
             os.rename(p, path)
@@ -556,7 +589,7 @@ def _remove_stale_probes(folder: Path) -> None:
     with contextlib.suppress(OSError):  # (an unreadable folder is reported by the probe)
         for p in folder.iterdir():
             mt = pat.fullmatch(p.name)
-            if mt is not None and not _alive(int(mt.group(1))):
+            if mt is not None and not _alive(int(mt.group(1)), _changed_at(p)):
                 p.unlink(missing_ok=True)
 
 

@@ -144,6 +144,13 @@ def load_config(task: str, hand: str | Path,
     return c
 
 
+def training_reference(run: str | Path, task: str, hand: str | Path) -> Path:
+    """The reference in the run folder ``run`` that the pair's policy trains, is evaluated and
+    deployed on: ``reference_ff.npz`` where the pair's recipe trains on its feedforward
+    (``feedforward.train_on``), else ``reference.npz`` (the Makefile's default TRAIN_REF)."""
+    return Path(run) / ("reference_ff.npz" if load_config(task, hand).feedforward.train_on else "reference.npz")
+
+
 if __name__ == "__main__":  # python -m stages.env.config TASK HAND [OVERRIDES.yaml]: the resolved config
     import sys
 

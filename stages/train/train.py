@@ -150,13 +150,15 @@ def _bundle_meta(task, hand, network, env_cfg, ppo_cfg, env_steps, complete, met
 
 def check_training_reference(reference: str | Path, env_cfg: ConfigDict, pair: str) -> None:
     """A recipe that trains on the reference with its feedforward (``feedforward.train_on``) is
-    given one with ``target_offset``: on the bare reference it would learn another skill (a chain
-    once spent 24 GPU-minutes so), so it is refused before anything compiles."""
+    given one with the ``target_offset`` array the env adds to its targets: on the bare reference
+    the recipe's chain would spend its GPU minutes learning the grip the feedforward gives (chain
+    4 of scissors-leap: 0 % evaluation success for 51 M env steps), so it is refused before
+    anything compiles."""
     if not env_cfg.get("feedforward", {}).get("train_on", False):
         return
     from stages.common.artifacts import read_npz
 
-    if "target_offset" not in read_npz(reference, "reference").meta:
+    if "target_offset" not in read_npz(reference, "reference").data:
         raise InputError(reference, "target_offset", f"missing; the {pair} recipe trains on the reference with "
                          "its feedforward (feedforward.train_on): make feedforward, or regrind-retarget "
                          "feedforward REFERENCE --out reference_ff.npz")

@@ -43,6 +43,6 @@ rsi:
 # runs/scissors-leap/reference_ff.npz; README "An open-loop feedforward in the reference"): its
 # zero residual already carries the scissors through 41 % of randomised episodes where the bare
 # reference's carries none, and chain 5 on it reached 100 % at 7 mm in 109 M env steps where
-# chain 4 on the bare one reached 12 mm in 97 M (Training, "Chain 5")
+# chain 4 on the bare one reached 12 mm in 97 M (README, Training, "Scissors-leap chain 5")
 feedforward:
   train_on: true
