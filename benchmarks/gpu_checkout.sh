@@ -10,16 +10,17 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [[ $# -gt 0 ]] || { echo "usage: bash benchmarks/gpu_checkout.sh PAIR[:REFERENCE.npz] ..." >&2; exit 2; }
-# a pair's default reference: the one with its feedforward where its recipe trains on that (the
-# Makefile's FF_TRAIN), else make all's
-default_ref() {
-  if sh stages/env/trains_on_feedforward.sh "$1"; then echo "runs/$1/reference_ff.npz"
-  else echo "runs/$1/reference.npz"; fi
+# a pair's reference: the one with its feedforward where its recipe trains on that (the
+# Makefile's FF_TRAIN), else make all's; PAIR:REFERENCE names another
+ref_of() {
+  local pair=${1%%:*}
+  if [[ $1 == *:* ]]; then echo "${1#*:}"
+  elif sh stages/env/trains_on_feedforward.sh "$pair"; then echo "runs/$pair/reference_ff.npz"
+  else echo "runs/$pair/reference.npz"; fi
 }
 for spec in "$@"; do
   pair=${spec%%:*}
-  ref=$(default_ref "$pair")
-  [[ $spec == *:* ]] && ref=${spec#*:}
+  ref=$(ref_of "$spec")
   [[ -f $ref ]] || { echo "$ref: missing (make all TASK=${pair%-*} HAND=${pair#*-})" >&2; exit 2; }
 done
 rm -rf .clean
@@ -34,8 +35,7 @@ git rev-parse HEAD > .clean/CHECKOUT
 pairs=()
 for spec in "$@"; do
   pair=${spec%%:*}
-  ref=$(default_ref "$pair")
-  [[ $spec == *:* ]] && ref=${spec#*:}
+  ref=$(ref_of "$spec")
   mkdir -p ".clean/runs/$pair"
   # the links read runs/<pair>/reference.npz, whatever file it came from (record.json keeps its sha256)
   cp "$ref" ".clean/runs/$pair/reference.npz"
