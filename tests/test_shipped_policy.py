@@ -45,3 +45,16 @@ def test_shipped_policy_succeeds_on_cpu(record, tmp_path):
     rep = read_json(out, "evaluation").data
     assert rep["success_rate"] >= rec["ci_bar"]["success_rate"], rep
     assert rep["keypoint_error_mean_m"] <= rec["ci_bar"]["keypoint_error_mean_m"], rep
+
+
+@pytest.mark.parametrize("record", SHIPPED, ids=[p.parent.name for p in SHIPPED])
+def test_shipped_reference_is_the_one_the_policy_trained_on(record):
+    """The reference beside a shipped policy has the content the policy's last link recorded for
+    its training reference (a chain on reference_ff.npz must not ship beside the plain one)."""
+    from stages.common.artifacts import input_changed
+    from stages.common.policy import read_policy
+
+    d = record.parent
+    inputs = [i for i in read_policy(d / "policy.npz").provenance["inputs"] if i["path"].endswith("reference.npz")]
+    assert len(inputs) == 1, inputs
+    assert not input_changed(inputs[0], d / "reference.npz")
