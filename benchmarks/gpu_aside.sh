@@ -38,3 +38,9 @@ for d in .whl .clean .gpu/jax_cache; do
   if [[ -e $d ]]; then bytes=$((bytes + $(du -sb "$d" | cut -f1))); fi
 done
 echo "set aside in $aside: $(ls "$aside/checkpoints" | tr '\n' ' ')policies; a call would carry $((bytes / 1048576)) MiB of 64"
+# a call over the limit is refused: say so here, where it costs no device time (two WUJI pairs'
+# committed checkpoints, 18 MB each, the wheels and the checkout came to 74 MiB: one pair a call)
+if (( bytes > 64 * 1048576 )); then
+  echo "over the 64 MiB a call carries: fewer pairs a call (each committed checkpoint is ~17 MB), then --back" >&2
+  exit 3
+fi
