@@ -47,15 +47,23 @@ def rollouts_at_levels(env, policy, levels, episodes: int, seed: int = 0):
                    prepare=lambda s: s.replace(info={**s.info, "support": lv}))
 
 
+def fingertip_geoms(m, sites) -> list[list[int]]:
+    """Per fingertip site (the hand's ``fingertip_sites``), the colliding geoms of its body: the
+    hand's own naming, not a geom-name convention (WUJI's tip geoms are not named ``*_tip``)."""
+    return [[g for g in range(m.ngeom) if m.geom_bodyid[g] == m.site_bodyid[s]
+             and (m.geom_contype[g] or m.geom_conaffinity[g])] for s in sites]
+
+
 def tip_distances(m, qpos, tips, object_geoms):
-    """(len(qpos), len(tips)) distance [m] of each fingertip geom to the nearest object geom."""
+    """(len(qpos), len(tips)) distance [m] of each fingertip (its geoms) to the nearest object geom."""
     d = mujoco.MjData(m)
     fromto = np.zeros(6)
     out = np.zeros((len(qpos), len(tips)))
     for i, q in enumerate(qpos):
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)  # the geoms' poses, which mj_geomDistance reads
-        out[i] = [min(mujoco.mj_geomDistance(m, d, t, g, 0.2, fromto) for g in object_geoms) for t in tips]
+        out[i] = [min(mujoco.mj_geomDistance(m, d, t, g, 0.2, fromto) for t in tip for g in object_geoms)
+                  for tip in tips]
     return out
 
 
@@ -93,7 +101,8 @@ def main() -> None:
 
     m = env.mj_model
     obj = np.asarray(env.layout.object_geoms)
-    tips = [i for i in range(m.ngeom) if m.geom(i).name.endswith("_tip") and i not in set(obj.tolist())]
+    sites = [int(x) for x in np.asarray(env.layout.fingertip_sites)]
+    tips = fingertip_geoms(m, sites)
     ref = np.load(reference, allow_pickle=True)
     mask = np.asarray(ref["contact_mask"]).any(axis=1)
     dec = int(cfg.sim.decimation)
@@ -107,7 +116,7 @@ def main() -> None:
            "pair": f"{task}-{hand}", "policy": str(args.policy), "policy_env_steps": bundle.meta.get("env_steps"),
            "zero_residual": args.zero_residual,
            "episodes_per_level": args.episodes, "seed": args.seed, "machine": platform.machine(),
-           "pickup_step": pickup, "approach_steps": [first, pickup], "tips": [m.geom(t).name for t in tips],
+           "pickup_step": pickup, "approach_steps": [first, pickup], "tips": [m.site(t).name for t in sites],
            "reference_tip_distance_mm": np.round(1000 * ref_tips.mean(axis=0), 1).tolist(),
            "wall_s": round(wall, 1), "levels": []}
     print(f"{task}-{hand}: {args.policy} ({bundle.meta.get('env_steps')} env steps), pickup at step {pickup}; "
