@@ -37,6 +37,7 @@ import numpy as np
 from results_files import write_json
 
 from stages.common.grip import squeeze_offsets
+from stages.common.scene_layout import scene_layout
 
 RESULTS = Path(__file__).resolve().parent / "results"
 WRIST = 6  # the floating wrist's actuators come first
@@ -81,8 +82,9 @@ class Replay:
         collides = lambda g: bool(m.geom_contype[g] or m.geom_conaffinity[g])  # noqa: E731
         self.obj_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] in self.obj_bodies and collides(g)]
         self.mask = self.arrays["contact_mask"]
-        self.tip_geoms = [g for g in range(m.ngeom) if m.geom(g).name.endswith("_tip") and collides(g)
-                          and m.geom_bodyid[g] not in self.obj_bodies]
+        # the fingertips' colliding geoms as the env finds them in a scene file (its fingertip sites'
+        # bodies): LEAP's are named *_tip, WUJI's *_distal_col
+        self.tip_geoms = [int(g) for g in scene_layout(m).fingertip_geoms]
         # the finger servos' kp and kd times finger_kp_scale (gainprm[0] = kp, biasprm[1] = -kp,
         # biasprm[2] = -kd), force limits unchanged: how a stiffer servo than the scene's would grip
         for prm, col in ((m.actuator_gainprm, 0), (m.actuator_biasprm, 1), (m.actuator_biasprm, 2)):

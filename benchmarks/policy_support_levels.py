@@ -47,11 +47,12 @@ def rollouts_at_levels(env, policy, levels, episodes: int, seed: int = 0):
                    prepare=lambda s: s.replace(info={**s.info, "support": lv}))
 
 
-def fingertip_geoms(m, sites) -> list[list[int]]:
-    """Per fingertip site (the hand's ``fingertip_sites``), the colliding geoms of its body: the
-    hand's own naming, not a geom-name convention (WUJI's tip geoms are not named ``*_tip``)."""
-    return [[g for g in range(m.ngeom) if m.geom_bodyid[g] == m.site_bodyid[s]
-             and (m.geom_contype[g] or m.geom_conaffinity[g])] for s in sites]
+def fingertip_geoms(m, layout) -> list[list[int]]:
+    """Per fingertip site of the env's layout, its colliding geoms (the layout's fingertip_geoms on
+    that site's body): the hand's own sites, not a geom-name convention (WUJI's tip geoms are not
+    named ``*_tip`` as LEAP's are)."""
+    return [[int(g) for g in layout.fingertip_geoms if m.geom_bodyid[g] == m.site_bodyid[s]]
+            for s in layout.fingertip_sites]
 
 
 def tip_distances(m, qpos, tips, object_geoms):
@@ -102,7 +103,7 @@ def main() -> None:
     m = env.mj_model
     obj = np.asarray(env.layout.object_geoms)
     sites = [int(x) for x in np.asarray(env.layout.fingertip_sites)]
-    tips = fingertip_geoms(m, sites)
+    tips = fingertip_geoms(m, env.layout)
     ref = np.load(reference, allow_pickle=True)
     mask = np.asarray(ref["contact_mask"]).any(axis=1)
     dec = int(cfg.sim.decimation)
