@@ -73,23 +73,24 @@ done
 # the compiled programs come back too (where they fit: at most 30 MB), so that the next fresh
 # machine of the same card can be handed them (carry .gpu/jax_cache; land_link.sh unpacks it there)
 # instead of compiling again (scissors-leap chain 5's link handed its predecessor's programs
-# reached its first evaluation at 81 s, the others at 124 and 196 s). Only the programs (the cache folder's *-cache entries) are
-# packed, not XLA's per-fusion autotuning results beside them, which gpu_aside.sh drops before the
-# next call anyway: with them the two WUJI pairs' first link left 32 MB and nothing came back; one
-# WUJI pair's programs are 7.7 MB
+# reached its first evaluation at 81 s, the others at 124 and 196 s). Only the programs (the cache
+# folder's *-cache entries) are packed, not XLA's per-fusion autotuning results beside them, which
+# gpu_aside.sh drops before the next call anyway: with them the two WUJI pairs' first link left
+# 32 MB and nothing came back; one WUJI pair's programs are 7.7 MB
 cache=${JAX_COMPILATION_CACHE_DIR:-}
 if [[ -n ${PACK:-} && -d $cache ]]; then
-  entries=()
-  while IFS= read -r f; do entries+=("$(basename "$cache")/$f"); done \
-    < <(find "$cache" -maxdepth 1 -type f -name '*-cache' -printf '%f\n' | sort)
-  size=$( ( (( ${#entries[@]} )) && du -cm "${entries[@]/#/$(dirname "$cache")/}" || echo "0 total") | awk '$2 == "total" {print $1}')
+  name=$(basename "$cache")
+  mapfile -t entries < <(cd "$cache/.." && find "$name" -maxdepth 1 -type f -name '*-cache' | sort)
   if (( ${#entries[@]} == 0 )); then
     echo "jax cache: no programs in $cache; nothing packed" >&2
-  elif (( size <= 30 )); then
-    mkdir -p "$PACK"
-    tar cf - -C "$(dirname "$cache")" "${entries[@]}" | split -b 15M - "$PACK/jax_cache.tar."
   else
-    echo "jax cache: ${size} MB of programs, over the 30 MB that may come back; not packed" >&2
+    size=$( (cd "$cache/.." && du -cm "${entries[@]}") | awk '$2 == "total" {print $1}')
+    if (( size <= 30 )); then
+      mkdir -p "$PACK"
+      tar cf - -C "$cache/.." "${entries[@]}" | split -b 15M - "$PACK/jax_cache.tar."
+    else
+      echo "jax cache: ${size} MB of programs, over the 30 MB that may come back; not packed" >&2
+    fi
   fi
 fi
 exit $status
