@@ -1,6 +1,7 @@
 """The artifact library: round trips, atomic writes, determinism and clear refusals."""
 
 import json
+import os
 import re
 import sys
 import zipfile
@@ -119,7 +120,6 @@ def test_npz_header_is_plain_json(tmp_path):
 def test_wrong_container_folder_and_output_checks(tmp_path):
     """A reference NPZ given where a demo MCAP is expected names both kinds; a folder is not a file;
     an output folder or a wrong suffix is refused before any work, even with force."""
-    import os
 
     from stages.common.artifacts import check_output, read_npz
 
@@ -276,7 +276,6 @@ def test_writability_probe_has_its_own_name_and_never_stays(tmp_path, monkeypatc
     """The probe check_writable creates is named by the pid and thread (two runs at once never
     share it) and is removed even by a Ctrl-C right after it was created; one a killed process
     left is removed by the next check there, one of a running process is not touched."""
-    import os
     import subprocess
     import threading
 
@@ -359,7 +358,6 @@ def test_a_folder_interrupted_at_every_call_is_its_previous_or_its_new_version(t
     """atomic_dir: a Ctrl-C at any call, from naming the temporary folder to removing the previous
     one, leaves the previous folder or the new one and nothing beside it; the new folder gets the
     mode a new folder gets here."""
-    import os
 
     from interrupt_helpers import write_folder
 
@@ -430,7 +428,6 @@ def test_a_set_interrupted_at_every_call_is_all_previous_or_all_new(tmp_path):
 
 def test_a_write_is_flushed_to_the_disk_before_its_rename(tmp_path, monkeypatch):
     """atomic_path fsyncs the finished temporary file before renaming it into place, then the folder."""
-    import os
 
     from stages.common.artifacts import atomic_path
 
@@ -478,7 +475,7 @@ def test_a_killed_writers_temporary_files_go_though_its_pid_names_another_proces
     if not Path("/proc/self/stat").exists():
         pytest.skip("no /proc")
     out = tmp_path / "augment.npz"
-    mine = tmp_path / f".augment.npz.{__import__('os').getpid()}.abc123.tmp"
+    mine = tmp_path / f".augment.npz.{os.getpid()}.abc123.tmp"
     mine.write_bytes(b"partial")
     zombie = subprocess.Popen([sys.executable, "-c", "pass"])
     while Path(f"/proc/{zombie.pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z":
