@@ -8,7 +8,11 @@ checks (`stages.common.schema`):
   dimension symbols such as ``"T"`` that must agree), ``dtype`` (float|int|bool|str), ``unit`` (SI),
   ``range`` (plausible values; catches millimetres labelled as metres), ``required``, ``monotonic``,
   ``measurement`` (a wall-clock value that differs between identical runs: left out of the sha256
-  that provenance records for this artifact, `stages.common.artifacts.input_record`);
+  that provenance records for this artifact, `stages.common.artifacts.input_record`),
+  ``unit_quaternion`` (the last axis holds wxyz quaternions of unit norm, within 1e-2; NaN rows of a
+  nullable field are left alone);
+- ``dims_min`` (npz): a dimension's least size, e.g. ``{"T": 2}``: a motion has two frames or more;
+- ``meta_index`` (npz): a meta integer that indexes a dimension, e.g. ``{"pickup_index": "T"}``;
 - ``meta``: a JSON Schema for the header's free-form ``meta`` object.
 
 For MCAP the JSON Schema of each channel's messages is derived from ``fields`` and registered in

@@ -816,7 +816,10 @@ def test_config_values_of_wrong_type_or_range_are_refused(tmp_path, pairs):
                               ("--env-config", "termination: {workspace_min: [1, 2]}\n", "a list of 3 values"),
                               ("--ppo-config", "learning_rate: fast\n", "'learning_rate' is 'fast'; expected a finite number"),
                               ("--ppo-config", "discounting: 1.5\n", "expected a number in [0, 1]"),
-                              ("--ppo-config", "normalize_observations: 3\n", "expected true or false")):
+                              ("--ppo-config", "normalize_observations: 3\n", "expected true or false"),
+                              ("--ppo-config", "activation: relux\n", "'activation': is 'relux'; expected one of swish"),
+                              ("--ppo-config", "learning_rate_schedule: SOMETIMES\n",
+                               "'learning_rate_schedule': is 'SOMETIMES'; expected null, NONE or ADAPTIVE_KL")):
         cfg = tmp_path / "over.yaml"
         cfg.write_text(text)
         refused(tmp_path, train, [ref, "--out", tmp_path / "policy", "--scene", scene, opt, cfg], "over.yaml", expect)

@@ -259,3 +259,56 @@ def test_leap_backend_drives_the_virtual_servo_chain(pair):
         chain.close()
     with pytest.raises(InputError, match=r"/dev/ttyUSB97: cannot open the serial port"):
         LeapHand("/dev/ttyUSB97", names, WallClock()).start(np.zeros(16))
+
+
+def test_bad_gaps_and_outputs_are_refused_before_the_episode(pair, tmp_path):
+    """A NaN, zero or negative sim gap (once an endless loop: MuJoCo reset the unstable state and
+    the clock never reached the next tick), a bad excitation, --force on another stage's artifact
+    and recover without a .partial are one line each, before any tick: no log, no .partial."""
+    from stages.common.artifacts import sha256_of
+    from stages.deploy.cli import main
+
+    d, scene, ref, pol = pair
+    out = tmp_path / "run.mcap"
+    run = ["run", str(pol), "--reference", str(ref), "--out", str(out), "--no-realtime", "--steps", "3"]
+    for extra, expect in ((["--kp-scale", "nan"], "'--kp-scale': nan is not a finite number"),
+                          (["--friction-scale", "0"], "'--friction-scale': 0.0 is not in the range x>0"),
+                          (["--object-mass-scale", "inf"], "'--object-mass-scale': inf is not a finite number"),
+                          (["--damping-scale", "-1"], "'--damping-scale': -1.0 is not in the range x>=0"),
+                          (["--mocap-latency", "-0.5"], "'--mocap-latency': -0.5 is not in the range x>=0")):
+        r = CliRunner().invoke(main, run + extra)
+        assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1 and expect in r.output, (extra, r.output)
+    replay = ["replay", str(ref), "--out", str(out), "--no-realtime"]
+    for extra, expect in ((["--amplitude", "nan"], "'--amplitude': nan is not a finite number"),
+                          (["--duration", "-1"], "'--duration': -1.0 is not in the range 0.0<x<=3600.0"),
+                          (["--duration", "1e7"], "'--duration': 10000000.0 is not in the range 0.0<x<=3600.0")):
+        r = CliRunner().invoke(main, replay + extra)
+        assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1 and expect in r.output, (extra, r.output)
+    # --force replaces a deploy log only: another file is refused before the run, not after it
+    foreign = tmp_path / "foreign.mcap"
+    foreign.write_bytes(b"\x89MCAP0\r\n not a regrind log")
+    digest = sha256_of(foreign)
+    r = CliRunner().invoke(main, ["run", str(pol), "--reference", str(ref), "--out", str(foreign), "--no-realtime",
+                                  "--steps", "3", "--force"])
+    assert r.exit_code == 2 and "--force replaces only a 'deploy_log' artifact" in r.output, r.output
+    assert sha256_of(foreign) == digest and not (tmp_path / "foreign.mcap.partial").exists()
+    assert not out.exists() and not list(tmp_path.glob("*.partial"))
+    r = CliRunner().invoke(main, ["recover", str(foreign)])
+    assert r.exit_code == 2 and "is not a .partial log stream" in r.output, r.output
+
+
+def test_unstable_physics_ends_the_episode_with_one_line(pair):
+    """MuJoCo resets a state with NaN accelerations (its clock back to 0): the sim backend stops
+    with an error instead of waiting for a time it never reaches."""
+    from stages.common.artifacts import read_npz
+    from stages.common.errors import RegrindError
+    from stages.deploy.sim import SimRobot
+
+    d, scene, ref, _ = pair
+    qpos = read_npz(ref).data["qpos"][0]
+    robot = SimRobot(scene, qpos, dt=1 / 120, decimation=4)
+    robot.start(np.zeros(robot.m.nu))
+    robot.wait_until(robot.period)
+    robot.sim.d.qvel[:] = np.nan
+    with pytest.raises(RegrindError, match=r"sim: the physics went unstable at t = 0\.033 s"):
+        robot.wait_until(2 * robot.period)

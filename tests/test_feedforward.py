@@ -104,3 +104,14 @@ def test_refuses_a_reference_with_a_feedforward_and_an_existing_output(still_run
     assert len(r.output.strip().splitlines()) == 1
     r = run_feedforward(still_run, tmp_path / "ff3.npz", "--knot", "0")
     assert r.exit_code == 2 and "--knot" in r.output
+
+
+def test_refuses_a_scene_of_another_pair(still_run, tmp_path):
+    """Another pair's scene is one line naming it (it was a ValueError from the env's reference)."""
+    from stages.common.models.scene import build_scene
+
+    build_scene("scissors", "leap", visual=False).write(tmp_path / "scissors.xml")
+    r = run_feedforward(still_run, tmp_path / "ff.npz", "--scene", str(tmp_path / "scissors.xml"))
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1, r.output
+    assert "scissors.xml: field 'task/hand': is a scissors-leap scene; the reference" in r.output
+    assert not (tmp_path / "ff.npz").exists()

@@ -296,3 +296,34 @@ def test_rendering_reports_progress(gl, scene, monkeypatch):
     frames = render_reference({**arrays, "meta": meta}, scene, width=16, height=12, frames=[0, 1, 2],
                               camera=CameraSpec(distance=0.8), markers=())
     assert frames.shape == (3, 12, 16, 3) and calls == [(3, "render")]
+
+
+def test_sheet_or_video_never_replaces_an_input(scene, tmp_path):
+    """--sheet naming the reference or the scene is refused even with --force (it once turned the
+    reference into a PNG), as are a sheet on the video's path, bad sizes and --episode on a plain
+    reference; nothing is rendered or written and the inputs stay as they were."""
+    from click.testing import CliRunner
+
+    from stages.common.artifacts import provenance, sha256_of, write_npz
+    from stages.render.cli import main
+
+    arrays, meta = _reference(scene, 8)
+    ref = write_npz(tmp_path / "reference.npz", "reference", arrays, provenance("test", {}, [], 0), meta)
+    scene_xml = tmp_path / "scene.xml"
+    scene.write(scene_xml)
+    before = {p: sha256_of(p) for p in (ref, scene_xml)}
+    out = tmp_path / "r.mp4"
+    base = [str(ref), "--out", str(out), "--width", "32", "--height", "24", "--force"]
+    for extra, expect in ((["--sheet", str(ref)], "reference.npz: output must end in .png"),
+                          (["--sheet", str(scene_xml)], "scene.xml: output must end in .png"),
+                          (["--sheet", str(out)], "--sheet is the --out video's path"),
+                          (["--out", str(ref)], "video must end in .mp4 or .gif"),
+                          (["--marker-radius", "-1"], "'--marker-radius': must be > 0"),
+                          (["--distance", "nan"], "'--distance': must be > 0"),
+                          (["--sheet-frames", "0"], "'--sheet-frames': must be >= 1"),
+                          (["--episode", "2"], "is not one")):
+        r = CliRunner().invoke(main, base + extra)
+        lines = [s for s in r.output.splitlines() if s.strip()]
+        assert r.exit_code == 2 and len(lines) == 1 and expect in lines[0], (extra, r.output)
+    assert {p: sha256_of(p) for p in (ref, scene_xml)} == before
+    assert not out.exists() and not out.with_suffix(".png").exists()

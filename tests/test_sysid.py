@@ -3,6 +3,9 @@ excitation seeds, with realistic sensor noise, and on an excitation that drives 
 their force limit), and gives the same artifact when re-run from the saved logs. The references
 are the sim backend's hidden parameters."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -145,3 +148,68 @@ def test_bad_force_fraction_is_one_line(pair, tmp_path):
                                     "--force-fraction", "0"])
     assert res.exit_code == 2 and "--force-fraction" in res.output and len(res.output.strip().splitlines()) == 1
     assert not (tmp_path / "r.mcap").exists()
+
+
+def test_logs_of_another_hand_are_refused(pair, tmp_path):
+    """LEAP and Allegro both have 16 hand joints: a log is matched to the scene by its hand, and
+    logs of two hands are not fitted together."""
+    import shutil
+
+    from stages.common.artifacts import read_mcap, write_mcap
+    from stages.sysid.cli import main
+
+    d, scene, _ = pair
+    log = replay(pair, "short", 0, 1.0)
+    art = read_mcap(log, "deploy_log")
+    other = write_mcap(tmp_path / "allegro.mcap", "deploy_log", art.data, art.provenance, dict(art.meta, hand="allegro"))
+    shutil.copy(log, tmp_path / "leap.mcap")
+    for logs, expect in (([other], "allegro.mcap: field 'meta.hand': is 'allegro'; the scene"),
+                         ([tmp_path / "leap.mcap", other], "allegro.mcap: field 'meta.hand': is 'allegro'")):
+        res = CliRunner().invoke(main, ["fit", *map(str, logs), "--scene", str(scene), "--out", str(tmp_path / "s.json")])
+        assert res.exit_code == 2 and expect in res.output and len(res.output.strip().splitlines()) == 1, res.output
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_apply_checks_the_fit_and_keeps_the_scene_pair(pair, tmp_path):
+    """sysid apply refuses a fit with NaN, too few values or an impossible delay, never replaces a
+    YAML it did not write (a recipe given as --overrides), and writes a scene that still names its
+    pair (the other stages' pair check, regrind-inspect)."""
+    import shutil
+
+    from stages.common.artifacts import sha256_of
+    from stages.common.scene_check import scene_pair
+    from stages.inspect.cli import main as inspect_main
+    from stages.sysid.cli import main
+
+    d, scene, _ = pair
+    s = fit(pair, replay(pair, "short", 0, 1.0), "short.json", "--no-plot")
+    good = d / "short.json"
+    doc = json.loads(good.read_text())
+    for name, edit, expect in (("nan", lambda x: x["data"]["kp_scale"].__setitem__(0, float("nan")),
+                                "data.kp_scale': has a NaN/inf value at index 0"),
+                               ("short", lambda x: x["data"].__setitem__("damping", x["data"]["damping"][:3]),
+                                f"data.damping': has 3 values, expected {len(s.data['joint_names'])}"),
+                               ("delay", lambda x: x["data"].__setitem__("delay_steps", 1000),
+                                "data.delay_steps': is 1000, expected 0..20")):
+        bad = json.loads(json.dumps(doc))
+        edit(bad)
+        (tmp_path / f"{name}.json").write_text(json.dumps(bad))
+        res = CliRunner().invoke(main, ["apply", str(tmp_path / f"{name}.json"), "--scene", str(scene), "--out",
+                                        str(tmp_path / f"{name}.xml")])
+        assert res.exit_code == 2 and expect in res.output and len(res.output.strip().splitlines()) == 1, res.output
+        assert not (tmp_path / f"{name}.xml").exists()
+    recipe = shutil.copy(Path(__file__).parents[1] / "stages/env/configs/scissors-leap.yaml", tmp_path / "recipe.yaml")
+    digest = sha256_of(recipe)
+    out = tmp_path / "scene_sysid.xml"
+    res = CliRunner().invoke(main, ["apply", str(good), "--scene", str(scene), "--out", str(out), "--overrides",
+                                    str(recipe), "--force"])
+    assert res.exit_code == 2 and "is not an env overrides file written by regrind-sysid apply" in res.output
+    assert sha256_of(recipe) == digest and not out.exists()
+    overrides = tmp_path / "overrides.yaml"
+    for _ in range(2):  # and its own overrides file it replaces with --force
+        res = CliRunner().invoke(main, ["apply", str(good), "--scene", str(scene), "--out", str(out), "--overrides",
+                                        str(overrides), "--force"])
+        assert res.exit_code == 0, res.output
+    assert scene_pair(out) == ("scissors", "leap")
+    res = CliRunner().invoke(inspect_main, [str(out), "--validate"])
+    assert res.exit_code == 0 and "valid" in res.output, res.output

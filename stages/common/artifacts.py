@@ -40,7 +40,7 @@ import schemas
 
 from .. import __version__
 from .errors import InputError, OutputExistsError, SchemaError
-from .schema import check_fields, check_meta, check_version, message_json_schema
+from .schema import check_dims, check_fields, check_meta, check_version, message_json_schema
 
 HEADER_KEY = "__header__"
 MCAP_HEADER_RECORD = "regrind.header"
@@ -665,8 +665,9 @@ def parse_npz_header(path: str | Path, arr: np.ndarray) -> dict:
 
 def _validate_npz(source: str, schema: dict, header: dict, arrays: Mapping[str, np.ndarray]) -> None:
     check_version(source, schema, header["schema"]["name"], header["schema"]["version"])
-    check_fields(source, schema.get("arrays", {}), arrays)
+    dims = check_fields(source, schema.get("arrays", {}), arrays)
     check_meta(source, schema, header.get("meta", {}))
+    check_dims(source, schema, dims, header.get("meta", {}))
 
 
 # --------------------------------------------------------------------------------------------

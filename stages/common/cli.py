@@ -74,6 +74,21 @@ class Group(click.Group):
         return _one_line(super().resolve_command, ctx, args)
 
 
+class FiniteFloat(click.FloatRange):
+    """A float option that must be finite and (optionally) in a range: click's FloatRange lets NaN
+    through every bound (NaN compares false), and inf through an open top."""
+
+    name = "finite float"
+
+    def convert(self, value, param, ctx):
+        import math
+
+        v = click.FLOAT.convert(value, param, ctx)
+        if not math.isfinite(v):
+            self.fail(f"{v} is not a finite number.", param, ctx)
+        return super().convert(v, param, ctx)
+
+
 force_option = click.option("--force", is_flag=True, help="Overwrite an existing output.")
 seed_option = click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
 

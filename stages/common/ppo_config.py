@@ -68,6 +68,14 @@ def check_ppo_config(c: ConfigDict, source: str = "ppo config") -> None:
     std = c.get("init_action_std")
     if std is not None and not (isinstance(std, (int, float)) and not isinstance(std, bool) and std > 0.001):
         raise InputError(source, "init_action_std", f"is {std!r}; expected a number > 0.001 (brax's minimum std) or null")
+    from stages.common.policy import ACTIVATIONS
+
+    if c.get("activation") not in ACTIVATIONS:
+        raise InputError(source, "activation", f"is {c.get('activation')!r}; expected one of {', '.join(ACTIVATIONS)}")
+    # brax's LRSchedule names (None: a constant learning rate)
+    if c.get("learning_rate_schedule") not in (None, "NONE", "ADAPTIVE_KL"):
+        raise InputError(source, "learning_rate_schedule", f"is {c.get('learning_rate_schedule')!r}; expected null, "
+                         "NONE or ADAPTIVE_KL")
     if c.num_evals < 2 and c.num_timesteps > 0:
         raise InputError(source, "num_evals", f"is {c.num_evals}; expected >= 2 (one before training, one after)")
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from typing import Any, Mapping
 
 import jsonschema
@@ -29,6 +30,9 @@ def major(version: str) -> int:
 def check_version(source: str, schema: dict, found_name: str, found_version: str) -> None:
     if found_name != schema["name"]:
         raise SchemaError(source, "schema.name", f"is '{found_name}', expected a '{schema['name']}' artifact")
+    if not isinstance(found_version, str) or not re.fullmatch(r"\d+(\.\d+)*", found_version):
+        raise SchemaError(source, "schema.version", f"is {found_version!r}, expected a version string "
+                          f"such as '{schema['version']}'")
     if major(found_version) != major(schema["version"]):
         raise SchemaError(
             source,
@@ -88,6 +92,15 @@ def check_fields(
                         f"values span [{finite.min():.4g}, {finite.max():.4g}] {unit}, outside the plausible "
                         f"range [{lo_hi[0]}, {lo_hi[1]}] {unit} (wrong units, e.g. millimetres labelled as metres?)",
                     )
+        if spec.get("unit_quaternion") and kind == "float" and arr.size:
+            # a quaternion is a rotation only at unit norm: an all-zero one (a placeholder) or one
+            # in other units would otherwise reach scipy's or MuJoCo's conversions downstream
+            norm = np.linalg.norm(arr.astype(np.float64), axis=-1)
+            bad = np.isfinite(norm) & (np.abs(norm - 1.0) > 1e-2)
+            if bad.any():
+                at = np.argwhere(bad)[0].tolist()
+                raise SchemaError(source, label, f"has a quaternion of norm {norm[tuple(at)]:.4g} at index {at}, "
+                                  "expected unit quaternions (wxyz)")
         if spec.get("monotonic") and arr.size > 1:
             d = np.diff(arr.astype(np.float64))
             if not np.all(d > 0):
@@ -96,6 +109,21 @@ def check_fields(
                     source, label, f"is not strictly increasing (index {i}: {arr[i].item()!r} -> {arr[i + 1].item()!r})"
                 )
     return dims
+
+
+def check_dims(source: str, schema: dict, dims: Mapping[str, int], meta: Any) -> None:
+    """The schema's ``dims_min`` (a dimension's least size, e.g. two frames for a motion) and
+    ``meta_index`` (a meta integer that indexes a dimension, e.g. ``pickup_index`` into ``T``)."""
+    for dim, least in schema.get("dims_min", {}).items():
+        if dim in dims and dims[dim] < least:
+            raise SchemaError(source, None, f"has {dims[dim]} along its fields' '{dim}' axis, expected at least {least}")
+    if not isinstance(meta, dict):
+        return
+    for key, dim in schema.get("meta_index", {}).items():
+        value = meta.get(key)
+        if dim in dims and isinstance(value, int) and not isinstance(value, bool) and not 0 <= value < dims[dim]:
+            raise SchemaError(source, f"meta.{key}", f"is {value}, expected an index along the fields' '{dim}' "
+                              f"axis (0..{dims[dim] - 1})")
 
 
 def check_meta(source: str, schema: dict, meta: Any) -> None:

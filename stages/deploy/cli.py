@@ -8,10 +8,15 @@ from pathlib import Path
 
 import click
 
-from stages.common.cli import Group, force_option, run_cli, scene_for_reference, seed_option
+from stages.common.cli import FiniteFloat, Group, force_option, run_cli, scene_for_reference, seed_option
 
 from . import hands
 from .deploy import ARMS, BACKENDS, MOCAPS
+
+# the sim gaps: factors must be > 0 (a zero kp or friction, or NaN, makes MuJoCo unstable),
+# noises, latencies and added damping >= 0
+_POSITIVE = FiniteFloat(0.0, None, min_open=True)
+_NON_NEGATIVE = FiniteFloat(0.0, None)
 
 
 def backend_options(f):
@@ -22,19 +27,19 @@ def backend_options(f):
                      help="sim: pace the loop by the wall clock (--no-realtime: as fast as it computes)"),
         click.option("--dry-run", is_flag=True, help="compute and log everything, send nothing"),
         click.option("--delay", type=click.IntRange(0, 20), default=0, help="sim: actuation delay [control steps]"),
-        click.option("--kp-scale", type=float, default=1.0, help="sim: hand kp factor"),
-        click.option("--kd-scale", type=float, default=1.0, help="sim: hand kv factor"),
-        click.option("--damping-scale", type=float, default=1.0, help="sim: joint damping factor"),
-        click.option("--armature-scale", type=float, default=1.0, help="sim: joint armature factor"),
-        click.option("--frictionloss-scale", type=float, default=1.0, help="sim: joint friction loss factor"),
-        click.option("--friction-scale", type=float, default=1.0, help="sim: contact (sliding) friction factor"),
-        click.option("--object-mass-scale", type=float, default=1.0, help="sim: object mass factor"),
-        click.option("--mocap-pos-noise", type=float, default=0.0, help="sim: mocap position noise std [m]"),
-        click.option("--mocap-rot-noise", type=float, default=0.0, help="sim: mocap rotation noise std [rad]"),
-        click.option("--mocap-latency", type=float, default=0.0, help="sim: mocap latency [s]"),
-        click.option("--mocap-stop-at", type=float, default=None, help="sim: the mocap stream stops at this time [s]"),
-        click.option("--joint-noise", type=float, default=0.0, help="sim: encoder noise std [rad]"),
-        click.option("--effort-noise", type=float, default=0.0, help="sim: torque reading noise std [N m]"),
+        click.option("--kp-scale", type=_POSITIVE, default=1.0, help="sim: hand kp factor"),
+        click.option("--kd-scale", type=_NON_NEGATIVE, default=1.0, help="sim: hand kv factor"),
+        click.option("--damping-scale", type=_NON_NEGATIVE, default=1.0, help="sim: joint damping factor"),
+        click.option("--armature-scale", type=_NON_NEGATIVE, default=1.0, help="sim: joint armature factor"),
+        click.option("--frictionloss-scale", type=_NON_NEGATIVE, default=1.0, help="sim: joint friction loss factor"),
+        click.option("--friction-scale", type=_POSITIVE, default=1.0, help="sim: contact (sliding) friction factor"),
+        click.option("--object-mass-scale", type=_POSITIVE, default=1.0, help="sim: object mass factor"),
+        click.option("--mocap-pos-noise", type=_NON_NEGATIVE, default=0.0, help="sim: mocap position noise std [m]"),
+        click.option("--mocap-rot-noise", type=_NON_NEGATIVE, default=0.0, help="sim: mocap rotation noise std [rad]"),
+        click.option("--mocap-latency", type=_NON_NEGATIVE, default=0.0, help="sim: mocap latency [s]"),
+        click.option("--mocap-stop-at", type=_NON_NEGATIVE, default=None, help="sim: the mocap stream stops at this time [s]"),
+        click.option("--joint-noise", type=_NON_NEGATIVE, default=0.0, help="sim: encoder noise std [rad]"),
+        click.option("--effort-noise", type=_NON_NEGATIVE, default=0.0, help="sim: torque reading noise std [N m]"),
         click.option("--arm", type=click.Choice(ARMS), default="none", show_default=True, help="hardware: the arm"),
         click.option("--mocap", type=click.Choice(MOCAPS), default="natnet", show_default=True,
                      help="hardware: object pose source"),
@@ -132,9 +137,9 @@ def run_cmd(policy, reference, scene, out, steps, seed, force, **kw):
 @click.option("--scene", type=click.Path(path_type=Path), default=None,
               help="scene MJCF (default: beside SOURCE)")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="the replay's log (.mcap)")
-@click.option("--duration", type=float, default=6.0, show_default=True,
+@click.option("--duration", type=FiniteFloat(0.0, 3600.0, min_open=True), default=6.0, show_default=True,
               help="excitation length [s] (SOURCE a reference; sysid's gain errors under sensor noise shrink with it)")
-@click.option("--amplitude", type=float, default=0.3, show_default=True, help="excitation peak [rad]")
+@click.option("--amplitude", type=FiniteFloat(0.0, 3.1416, min_open=True), default=0.3, show_default=True, help="excitation peak [rad]")
 @click.option("--force-fraction", type=click.FloatRange(0.0, None, min_open=True), default=0.5, show_default=True,
               help="excitation: each servo's peak force, simulated with the scene's dynamics, at most this "
                    "fraction of its limit (a servo at its limit makes sysid's cost jump)")
@@ -163,7 +168,13 @@ def recover_cmd(partial, out, force):
     """Turn the .partial stream of a killed run into a complete log."""
     from .log import recover
 
-    out = out or partial.with_name(partial.name.removesuffix(".partial"))
+    if out is None:
+        if not partial.name.endswith(".partial"):
+            from stages.common.errors import InputError
+
+            raise InputError(partial, None, "is not a .partial log stream (a killed run leaves LOG.mcap.partial); "
+                             "pass --out to recover it anyway")
+        out = partial.with_name(partial.name.removesuffix(".partial"))
     path, n = recover(partial, out, force)
     click.echo(f"recovered {n} ticks; wrote {path}")
 

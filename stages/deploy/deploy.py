@@ -124,7 +124,7 @@ def run_policy(policy: str | Path, reference: str | Path, scene: str | Path, out
                steps: int | None = None, force: bool = False, hardware: Mapping[str, Any] | None = None,
                stale_after: float = 0.1, on_tick=None) -> tuple[Path, dict]:
     """One episode of the policy from the reference's first frame; returns (log path, summary)."""
-    check_output(out, force, ".mcap", inputs=[policy, reference, scene])
+    check_output(out, force, ".mcap", inputs=[policy, reference, scene], kind="deploy_log")
     s = policy_setup(policy, reference, scene)
     robot = make_robot(s, backend, gaps, seed, realtime,
                        hardware={**(hardware or {}), "dry_run": dry_run})
@@ -299,7 +299,7 @@ def replay(source: str | Path, scene: str | Path, out: str | Path, backend: str 
            hardware: Mapping[str, Any] | None = None) -> tuple[Path, dict]:
     """Send targets open loop with the hand in free air and log the responses (for regrind-sysid):
     a deploy log's sent targets, or an excitation around a reference's first pose."""
-    check_output(out, force, ".mcap", inputs=[source, scene])
+    check_output(out, force, ".mcap", inputs=[source, scene], kind="deploy_log")
     s, targets = replay_setup(source, scene)
     lo, hi = ctrl_limits(s.m)
     lo, hi = np.where(np.isfinite(lo), lo, -1e3), np.where(np.isfinite(hi), hi, 1e3)

@@ -51,7 +51,7 @@ class LogWriter:
         from mcap.writer import Writer
 
         self.out = Path(out)
-        check_output(self.out, force, ".mcap")
+        check_output(self.out, force, ".mcap", kind="deploy_log")
         self.partial = partial_path(self.out)
         self.prov, self.meta, self.force = prov, dict(meta), force
         self.schema = schemas.load(KIND)
@@ -125,7 +125,7 @@ def recover(partial: str | Path, out: str | Path, force: bool = False) -> tuple[
     partial, out = Path(partial), Path(out)
     if not partial.is_file():
         raise InputError(partial, None, "does not exist (a run's .partial log stream)")
-    check_output(out, force, ".mcap", inputs=[partial])
+    check_output(out, force, ".mcap", inputs=[partial], kind="deploy_log")
     header, topics, rows = None, {}, {}
     with open(partial, "rb") as f:
         try:

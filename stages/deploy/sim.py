@@ -25,6 +25,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from stages.common.errors import InputError, RegrindError
 from stages.common.geometry import quat_mul
 from stages.common.hand_sim import ControlSim, HandDynamics, load_model, nominal_dynamics, scaled
 from stages.common.rates import MOCAP_RATE_HZ
@@ -52,8 +53,33 @@ class SimGaps:
     joints_stop_at: float | None = None
     dynamics: dict | None = field(default=None)  # per-joint HandDynamics.to_dict(); overrides the factors
 
+    def __post_init__(self) -> None:
+        # checked before anything runs: a NaN, zero or negative factor makes MuJoCo unstable or
+        # makes no physical sense (named by the CLI option that sets it)
+        for name in ("kp", "friction", "object_mass", "mocap_rate"):
+            _check_gap(name, getattr(self, name), positive=True)
+        for name in ("kd", "damping", "armature", "frictionloss", "mocap_pos_noise", "mocap_rot_noise",
+                     "mocap_latency", "joint_noise", "effort_noise"):
+            _check_gap(name, getattr(self, name), positive=False)
+        for name in ("mocap_stop_at", "joints_stop_at"):
+            if getattr(self, name) is not None:
+                _check_gap(name, getattr(self, name), positive=False)
+
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+# the deploy CLI option that sets each gap
+_GAP_OPTION = {"kp": "--kp-scale", "kd": "--kd-scale", "damping": "--damping-scale", "armature": "--armature-scale",
+               "frictionloss": "--frictionloss-scale", "friction": "--friction-scale",
+               "object_mass": "--object-mass-scale"}
+
+
+def _check_gap(name: str, value: float, positive: bool) -> None:
+    v = float(value)
+    if not np.isfinite(v) or v < 0 or (positive and v == 0):
+        option = _GAP_OPTION.get(name, "--" + name.replace("_", "-"))
+        raise InputError(None, option, f"must be a finite number {'> 0' if positive else '>= 0'}, got {value}")
 
 
 def _small_rotation(rng, std: float) -> np.ndarray:
@@ -113,7 +139,13 @@ class SimRobot:
 
     def wait_until(self, t: float) -> None:
         while self.sim.d.time < t - 1e-9:
+            before = self.sim.d.time
             self.sim.advance(self._on_substep)
+            # MuJoCo resets the state (time back to 0) after NaN or huge accelerations: without
+            # this the loop would wait for a time it never reaches
+            if not self.sim.d.time > before:
+                raise RegrindError(f"sim: the physics went unstable at t = {before:.3f} s (MuJoCo reset the "
+                                   "state after NaN or huge accelerations): check the sim gap factors and the scene")
         if self.realtime:
             left = t - (time.perf_counter() - self._wall0)
             while left > 0:

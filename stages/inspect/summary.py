@@ -76,6 +76,13 @@ def _schema(kind: str | None) -> dict:
         return {}
 
 
+def _schema_name(header: Any) -> str | None:
+    """The header's ``schema.name``, or None where the header or its schema is not a mapping (a
+    damaged or foreign file: reported below as not a regrind artifact, never a traceback)."""
+    schema = header.get("schema") if isinstance(header, dict) else None
+    return schema.get("name") if isinstance(schema, dict) else None
+
+
 def _mcap_raw(path: Path) -> tuple[dict, dict[str, list[dict]]]:
     from mcap.reader import make_reader
 
@@ -105,7 +112,7 @@ def summarize(path: str | Path) -> dict:
     extra: dict[str, Any] = {}
     if container == "mcap":
         header, rows = _mcap_raw(path)
-        schema = _schema(header.get("schema", {}).get("name"))
+        schema = _schema(_schema_name(header))
         for topic in sorted(rows):
             msgs = rows[topic]
             specs = schema.get("channels", {}).get(topic, {}).get("fields", {})
@@ -127,7 +134,7 @@ def summarize(path: str | Path) -> dict:
         except Exception as e:
             raise InputError(path, None, f"is not a readable NPZ file ({type(e).__name__}: {e})") from None
         header = parse_npz_header(path, arrays.pop(HEADER_KEY)) if HEADER_KEY in arrays else {}
-        schema = _schema(header.get("schema", {}).get("name"))
+        schema = _schema(_schema_name(header))
         specs = schema.get("arrays", {})
         for n in sorted(arrays):
             fields.append(field_stats(n, arrays[n], specs.get(n)))
@@ -138,18 +145,18 @@ def summarize(path: str | Path) -> dict:
         if not doc_path.exists():
             raise InputError(path, None, "is a folder without capture.json (not a capture folder)")
         try:
-            doc = json.loads(doc_path.read_text())
-        except json.JSONDecodeError as e:
-            raise InputError(doc_path, None, f"is not valid JSON ({e})") from None
+            doc = json.loads(doc_path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise InputError(doc_path, None, f"is not valid UTF-8 JSON ({e})") from None
         if not isinstance(doc, dict):
             raise InputError(doc_path, None, "is not a JSON object (not a regrind artifact)")
         header = {k: v for k, v in doc.items() if k != "data"}
-        schema = _schema(header.get("schema", {}).get("name"))
+        schema = _schema(_schema_name(header))
         data = doc.get("data")
         if isinstance(data, dict):
             extra["data"] = {k: (v if isinstance(v, (str, int, float, bool)) or v is None else
                                  f"<{type(v).__name__} of {len(v)}>") for k, v in data.items()}
-        if container == "dir" or header.get("schema", {}).get("name") == "capture":
+        if container == "dir" or _schema_name(header) == "capture":
             cap_fields, cap_times, cap_extra = _capture_summary(doc_path.parent)
             fields += cap_fields
             times += cap_times
@@ -159,11 +166,11 @@ def summarize(path: str | Path) -> dict:
         schema = {"title": "task-hand scene MJCF (regrind-scene)"}
     else:
         raise InputError(path, None, "unknown artifact type; expected .npz, .mcap, .json, a scene .xml or a capture folder")
-    name = header.get("schema", {}).get("name") if isinstance(header.get("schema"), dict) else None
+    name = _schema_name(header)
     if not isinstance(name, str) or not name:
         raise InputError(path, None, "is not a regrind artifact (no header with schema.name; "
                                      "expected a file written by a regrind stage)")
-    meta = dict(header.get("meta", {}) or {})
+    meta = dict(header["meta"]) if isinstance(header.get("meta"), dict) else {}
     if isinstance(meta.get("calibration"), dict):
         cams = meta["calibration"].get("cameras", [])
         meta["calibration"] = f"<{len(cams)} cameras: {', '.join(str(c.get('id')) for c in cams)}>"

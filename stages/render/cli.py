@@ -87,15 +87,28 @@ def main(reference, out, sheet, no_sheet, sheet_frames, scene, width, height, fp
     if out.suffix.lower() not in (".mp4", ".gif"):
         raise InputError(out, None, "video must end in .mp4 or .gif")
     sheet = None if no_sheet else (sheet or out.with_suffix(".png"))
-    check_output(out, force)
+    # the inputs are never an output, even with --force (a --sheet naming the reference once
+    # replaced it with a PNG), and the sheet is a PNG of its own
+    inputs = [p for p in (reference, scene) if p is not None]
+    check_output(out, force, inputs=inputs)
     if sheet is not None:
-        check_output(sheet, force)
-    if fps <= 0:
-        raise InputError(None, "--fps", f"must be > 0, got {fps}")
+        if sheet.absolute() == out.absolute():
+            raise InputError(sheet, None, "--sheet is the --out video's path; give the contact sheet its own .png")
+        check_output(sheet, force, suffix=".png", inputs=inputs, kind="png")
+    for name, value, lowest in (("--fps", fps, 0.0), ("--marker-radius", marker_radius, 0.0),
+                                ("--distance", distance, 0.0)):
+        if value is not None and not value > lowest:  # also NaN
+            raise InputError(None, name, f"must be > 0, got {value}")
+    for name, value in (("--width", width), ("--height", height), ("--sheet-frames", sheet_frames), ("--stride", stride)):
+        if value is not None and value < 1:
+            raise InputError(None, name, f"must be >= 1, got {value}")
     from stages.common.artifacts import read_artifact
 
     if reference.suffix == ".npz" and read_artifact(reference).kind == "rollouts":
         reference = load_rollout(reference, episode)
+    elif episode != 0:
+        raise InputError(reference, None, f"--episode {episode} picks an episode of a rollouts.npz; this is "
+                         "not one (it has one motion: leave --episode out)")
     arrays, meta, _ = load_reference(reference)
     t = np.asarray(arrays["t"], float) if "t" in arrays else np.arange(len(arrays["qpos"])) / meta.get("rate_hz", fps)
     idx = frame_indices(len(t), meta.get("rate_hz"), fps, stride)

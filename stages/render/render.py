@@ -182,6 +182,12 @@ def render_reference(
     if qpos.ndim != 2 or len(qpos) == 0:
         raise InputError(source, "qpos", f"expected shape (T, NQ) with T >= 1, got {qpos.shape}")
     m, obj_slice = load_model(scene, meta, source)
+    if isinstance(scene, (str, Path)) and meta.get("joint_names") is not None:
+        from stages.common.scene_check import check_reference_scene
+
+        # a scene file without a pair in its header (an edited or re-exported one) is still
+        # checked by its hand joints, as the other stages do
+        check_reference_scene(source, meta, qpos.shape[1], m, scene)
     if qpos.shape[1] != m.nq:
         raise InputError(source, "qpos", f"has {qpos.shape[1]} columns but the scene has nq = {m.nq} "
                          f"(task {meta.get('task')}, hand {meta.get('hand')}): wrong scene?")

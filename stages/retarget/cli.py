@@ -237,6 +237,10 @@ def feedforward_cmd(reference, out, scene_path, env_config, knot, horizon, sampl
     if not task or not hand:
         raise InputError(reference, "meta.task/meta.hand", "missing; expected the pair the reference was retargeted for")
     scene = scene_for_reference(reference, scene_path)
+    if scene is not None:  # another pair's scene is one line here, as in the other stages
+        from stages.common.scene_check import reference_scene_model
+
+        reference_scene_model(reference, art.meta, np.shape(art.data["qpos"])[1], scene)
     env_cfg = load_config(task, hand, env_config)
     cfg = fwd.FeedforwardConfig.from_env_config(env_cfg.get("feedforward"), knot=knot, horizon=horizon,
                                                 samples=samples, iters=iters, seed=seed)

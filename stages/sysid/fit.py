@@ -43,6 +43,7 @@ from stages.common.artifacts import read_mcap
 from stages.common.errors import InputError
 from stages.common.hand_sim import PARAMS, ControlSim, HandDynamics, load_model, nominal_dynamics
 from stages.common.policy_obs import actuated_qpos_addresses
+from stages.common.scene_check import scene_pair
 
 NP = len(PARAMS)
 # bounds on each parameter relative to its nominal value (kp, kv scale; damping, armature, friction factor)
@@ -80,9 +81,18 @@ class Fit:
 def read_logs(paths: Sequence[str | Path], scene: str | Path) -> tuple[list[Log], object]:
     """The logs' sent targets and measured responses (replays or runs), on the scene's model."""
     m = load_model(scene, free_air=True)
-    logs = []
+    scene_hand = (scene_pair(scene) or (None, None))[1]
+    logs, hands = [], {}
     for p in paths:
         art = read_mcap(p, "deploy_log")
+        # two hands can have the same joint count (LEAP's and Allegro's 16): the log's hand names it
+        hand = art.meta.get("hand")
+        if scene_hand is not None and hand is not None and hand != scene_hand:
+            raise InputError(p, "meta.hand", f"is {hand!r}; the scene {scene} is the {scene_hand!r} hand's")
+        hands.setdefault(hand, p)
+        if len(hands) > 1:
+            h0, p0 = next(iter(hands.items()))
+            raise InputError(p, "meta.hand", f"is {hand!r}, where {p0} is {h0!r}: fit one hand's logs at a time")
         tick = art.data["/deploy/tick"]
         targets, q, e = (np.asarray(tick[k], np.float64) for k in ("target", "q", "effort"))
         if art.meta.get("dry_run"):

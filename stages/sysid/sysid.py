@@ -19,7 +19,9 @@ from stages.common.artifacts import (
     written_together,
 )
 from stages.common.errors import InputError
-from stages.common.hand_sim import HandDynamics, hand_actuators, load_model
+from stages.common.hand_sim import PARAMS, HandDynamics, hand_actuators, load_model
+from stages.common.models.scene import header_comment, portable_path
+from stages.common.scene_check import scene_pair
 
 from .fit import Fit, fit, read_logs, simulate_both
 
@@ -62,10 +64,26 @@ def env_overrides(delay: int) -> dict:
     return {"obs": {"max_lag": int(max(delay, 2))}}
 
 
+# the most delay a fit may report: the deploy sim backend's --delay bound (0.67 s at 30 Hz)
+MAX_DELAY_STEPS = 20
+
+
 def read_sysid(path: str | Path) -> tuple[HandDynamics, dict]:
+    """The identified dynamics, checked beyond the schema (JSON Schema lets NaN through every
+    bound): one finite value per joint for each parameter, a delay deploy can simulate."""
     art = read_json(path, "sysid")
-    d = dict(art.data, delay=art.data["delay_steps"])
-    return HandDynamics.from_dict(d), art.data
+    data = art.data
+    n = len(data["joint_names"])
+    for k in PARAMS:
+        v = np.asarray(data[k], dtype=np.float64)
+        if v.shape != (n,):
+            raise InputError(path, f"data.{k}", f"has {v.size} values, expected {n} (one per data.joint_names)")
+        if not np.all(np.isfinite(v)):
+            raise InputError(path, f"data.{k}", f"has a NaN/inf value at index {int(np.argmax(~np.isfinite(v)))}")
+    if data["delay_steps"] > MAX_DELAY_STEPS:
+        raise InputError(path, "data.delay_steps", f"is {data['delay_steps']}, expected 0..{MAX_DELAY_STEPS} control steps")
+    d = dict(data, delay=data["delay_steps"])
+    return HandDynamics.from_dict(d), data
 
 
 def apply_to_scene(sysid: str | Path, scene: str | Path, out: str | Path, overrides: str | Path | None = None,
@@ -76,7 +94,13 @@ def apply_to_scene(sysid: str | Path, scene: str | Path, out: str | Path, overri
     check_output(out, force, ".xml", inputs=[scene, sysid])
     if overrides is not None:
         check_output(overrides, force, (".yaml", ".yml"), inputs=[scene, sysid])
+        _check_overrides_replaceable(Path(overrides))
     dyn, data = read_sysid(sysid)
+    pair = scene_pair(scene)
+    if pair is None:  # a scene without a header: the pair the fit was made for
+        meta = read_json(sysid, "sysid").meta
+        pair = (meta["task"], meta["hand"])
+    task, hand = pair
     m = load_model(scene)
     names = [m.actuator(a).name for a in hand_actuators(m)]
     if names != list(data["joint_names"]):
@@ -97,17 +121,42 @@ def apply_to_scene(sysid: str | Path, scene: str | Path, out: str | Path, overri
         for attr, v in (("damping", dyn.damping[j]), ("armature", dyn.armature[j]), ("frictionloss", dyn.frictionloss[j])):
             _set_first(jnt, attr, float(v))
     spec.compile()
+    # the written scene keeps a scene header (its pair, for the other stages' checks; provenance:
+    # the scene and the fit it was made from)
+    prov = provenance("sysid", {"task": task, "hand": hand, "apply": str(sysid)}, [scene, sysid])
+    # paths as the scene's own header records them (repository-relative where they can be), so
+    # regrind-inspect finds them from any working folder
+    prov["inputs"] = [dict(rec, path=portable_path(p)) for rec, p in zip(prov["inputs"], (scene, sysid), strict=True)]
+    header = header_comment(f"task={task} hand={hand} nq={m.nq} nu={m.nu}; the hand dynamics identified in "
+                            f"{Path(sysid).name}, applied by regrind-sysid apply", prov)
     with written_together():  # the scene and its env overrides: both previous or both new
         with atomic_path(out, force=force) as tmp:
-            tmp.write_text(spec.to_xml())
+            tmp.write_text(header + spec.to_xml())
         if overrides is not None:
             import yaml
 
             with atomic_path(overrides, force=force) as tmp:
-                tmp.write_text(f"# from {sysid}: identified delay {dyn.delay} control steps\n"
+                tmp.write_text(f"{OVERRIDES_MARKER}\n# from {sysid}: identified delay {dyn.delay} control steps\n"
                                "# (only what was identified: regrind-train --env-config <recipe> --env-config this)\n"
                                + yaml.safe_dump(env_overrides(dyn.delay), sort_keys=True))
     return Path(out)
+
+
+OVERRIDES_MARKER = "# regrind-sysid env overrides"
+
+
+def _check_overrides_replaceable(path: Path) -> None:
+    """--force replaces an env overrides file this command wrote, never another YAML (a recipe
+    under stages/env/configs/ given by mistake would be lost)."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return
+    with open(path, encoding="utf-8", errors="replace") as f:
+        first = f.readline().rstrip("\n")
+    # files written before the marker start with their "# from <sysid>: identified delay" line
+    if first == OVERRIDES_MARKER or (first.startswith("# from ") and ": identified delay " in first):
+        return
+    raise InputError(path, None, "exists and is not an env overrides file written by regrind-sysid apply; "
+                     "--force replaces only one (move it away or choose another --overrides path)")
 
 
 def _set_first(obj, attr: str, value: float) -> None:

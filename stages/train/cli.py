@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from stages.common.cli import Command, force_option, run_cli, seed_option
+from stages.common.cli import Command, FiniteFloat, force_option, run_cli, seed_option
 from stages.common.errors import InputError
 
 
@@ -25,7 +25,7 @@ from stages.common.errors import InputError
 @click.option("--num-timesteps", type=int, default=None, help="transitions to train on, summed over envs")
 @click.option("--num-envs", type=int, default=None, help="parallel envs")
 @click.option("--num-evals", type=int, default=None, help="evaluations (and checkpoints), the first before training")
-@click.option("--max-walltime", type=float, default=None,
+@click.option("--max-walltime", type=FiniteFloat(0.0, None, min_open=True), default=None,
               help="stop at the first evaluation after this many seconds (the bundle is marked complete: false)")
 @click.option("--resume", type=click.Path(path_type=Path), default=None,
               help="a policy.npz to continue from: exactly where the train_state.npz written with it is beside it, "

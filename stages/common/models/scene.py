@@ -133,19 +133,14 @@ class Scene:
 
         prov = provenance("scene", {"task": self.task, "hand": self.hand, "object_scale": self.object_scale,
                                     "visual": self.visual, "nq": self.nq, "nv": self.nv, "nu": self.nu})
-        prov["inputs"] = [{"path": _portable_path(f), "sha256": sha256_of(f)} for f in self.source_files()]
+        prov["inputs"] = [{"path": portable_path(f), "sha256": sha256_of(f)} for f in self.source_files()]
         return prov
 
     def header(self) -> str:
-        import json
-
         prov = self.provenance()
-        info = {"schema": {"name": "scene", "version": SCENE_HEADER_VERSION}, "provenance": prov}
-        # "--" may not appear inside an XML comment; in JSON it can only be inside a string
-        doc = json.dumps(info, sort_keys=True).replace("--", "-\\u002d")
-        return (f"<!-- regrind scene: task={self.task} hand={self.hand} object_scale={self.object_scale:g} "
-                f"nq={self.nq} nv={self.nv} nu={self.nu} regrind={prov['package_version']}; "
-                f"built by stages.common.models.scene -->\n<!-- {HEADER_MARKER} {doc} -->\n")
+        return header_comment(f"task={self.task} hand={self.hand} object_scale={self.object_scale:g} "
+                              f"nq={self.nq} nv={self.nv} nu={self.nu} regrind={prov['package_version']}; "
+                              "built by stages.common.models.scene", prov)
 
     # ---- layout ----
     @property
@@ -372,6 +367,18 @@ SCENE_HEADER_VERSION = "1.0.0"
 HEADER_MARKER = "regrind-header:"
 
 
+def header_comment(summary: str, prov: dict) -> str:
+    """The two comment lines a written scene file starts with: a readable ``summary`` and the
+    {schema, provenance} header (`header_info` reads it; its provenance config's task and hand
+    name the scene's pair, `stages.common.scene_check.scene_pair`)."""
+    import json
+
+    info = {"schema": {"name": "scene", "version": SCENE_HEADER_VERSION}, "provenance": prov}
+    # "--" may not appear inside an XML comment; in JSON it can only be inside a string
+    doc = json.dumps(info, sort_keys=True).replace("--", "-\\u002d")
+    return f"<!-- regrind scene: {summary} -->\n<!-- {HEADER_MARKER} {doc} -->\n"
+
+
 def header_info(text: str) -> dict | None:
     """The {schema, provenance} header a written scene file starts with (None when absent)."""
     import json
@@ -387,7 +394,7 @@ def header_info(text: str) -> dict | None:
     return doc if isinstance(doc, dict) else None
 
 
-def _portable_path(p: Path) -> str:
+def portable_path(p: Path) -> str:
     """A path that is the same in every checkout: relative to the repository, pkg:<package>/<rel>
     for a file of an installed package, else absolute."""
     p = Path(p).resolve()
@@ -400,7 +407,7 @@ def _portable_path(p: Path) -> str:
 
 
 def resolve_portable_path(s: str) -> Path:
-    """The file a `_portable_path` string names in this checkout / environment."""
+    """The file a `portable_path` string names in this checkout / environment."""
     if s.startswith("pkg:"):
         import importlib.util
 
