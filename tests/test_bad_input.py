@@ -241,6 +241,51 @@ def test_unknown_schema_version_of_input_demo(tmp_path):
     fails(tmp_path, ["demo", tmp_path / "v2.mcap"], "v2.mcap", "schema.version", "unknown major version")
 
 
+def _demo_with_message(tmp_path, topic, index, edit):
+    """A demo MCAP whose ``topic`` message ``index`` is edited by ``edit(message dict)``."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    src = write_demo(tmp_path / "in.mcap", _demo(), provenance("test"))
+    out = tmp_path / "edited.mcap"
+    with open(src, "rb") as f, open(out, "wb") as g:
+        reader, w = make_reader(f), Writer(g)
+        w.start()
+        for rec in reader.iter_metadata():
+            w.add_metadata(rec.name, dict(rec.metadata))
+        channels, counts = {}, {}
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if channel.topic not in channels:
+                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                channels[channel.topic] = w.register_channel(channel.topic, channel.message_encoding, sid)
+            msg = json.loads(message.data)
+            n = counts[channel.topic] = counts.get(channel.topic, -1) + 1
+            if channel.topic == topic and n == index:
+                edit(msg)
+            w.add_message(channels[channel.topic], message.log_time, json.dumps(msg).encode(), message.publish_time)
+        w.finish()
+    return out
+
+
+@pytest.mark.parametrize("edit, expect", [
+    (lambda m: m.update(position="abc"), "in message 3: 'abc' is missing or not a float value"),
+    (lambda m: m.pop("quaternion"), "in message 3: None is missing"),
+    (lambda m: m.update(quaternion=[1.0, 0.0, 0.0]), "in message 3: [1.0, 0.0, 0.0] is missing or not a float value "
+     "of the shape of message 0's ((4,))"),
+])
+def test_a_malformed_message_is_named(tmp_path, edit, expect):
+    """One message's field of another type or shape, or missing, names the field and the message
+    (numpy's "setting an array element with a sequence" named neither)."""
+    path = _demo_with_message(tmp_path, "/object/pose", 3, edit)
+    fails(tmp_path, ["demo", path], "edited.mcap", "/object/pose.", expect)
+
+
+def test_rate_that_leaves_no_motion_or_would_fill_the_memory(tmp_path):
+    p = write_demo(tmp_path / "in.mcap", _demo(), provenance("test"))
+    fails(tmp_path, ["demo", p, "--rate", "1e9"], "in.mcap", "--rate", "expected at most 2000 Hz")
+    fails(tmp_path, ["demo", p, "--rate", "0.01"], "in.mcap", "--rate", "at least two frames")
+
+
 def test_output_must_be_mcap(tmp_path):
     p = write_demo(tmp_path / "in.mcap", _demo(), provenance("test"))
     fails(tmp_path, ["demo", p], "out.npz", ".mcap", out_name="out.npz")
@@ -880,3 +925,30 @@ def test_policy_bundle_without_the_evaluation_settings_evaluates_with_the_defaul
         evaluate_with_fake_rollouts(d / "reference.npz", "--policy", pol, "--num-episodes", 2, "--out", out,
                                     "--scene", scenes[("scissors", "leap")])
     assert e.value.code == 0 and out.exists() and out.with_suffix(".png").exists()
+
+
+def test_conflicting_or_non_finite_options_and_files_of_another_kind(tmp_path):
+    """scene --all with a pair or a file of its own, --json without --check, a NaN threshold, a
+    binary file as a YAML override and a file that is not a zip as an NPZ: one line each."""
+    from stages.evaluate.cli import main as evaluate
+
+    _, triangulate, scene, _, _ = _clis()
+    refused(tmp_path, scene, ["--all", "--task", "scissors", "--out-dir", tmp_path / "runs"], "--all",
+            "leave out --task")
+    refused(tmp_path, scene, ["--task", "scissors", "--hand", "leap", "--out", tmp_path / "s.xml", "--json"],
+            "--json", "goes with --check")
+    demo = write_demo(tmp_path / "in.mcap", _demo(), provenance("test"))
+    refused(tmp_path, triangulate, [demo, "--out", tmp_path / "t.mcap", "--inlier-px", "nan"], "--inlier-px",
+            "nan is not a finite number")
+    (tmp_path / "bin.yaml").write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
+    (tmp_path / "text.npz").write_text("not a zip")
+    refused(tmp_path, evaluate, [tmp_path / "text.npz", "--zero-residual", "--out", tmp_path / "e.json"],
+            "text.npz", "is not an NPZ file (not a zip archive")
+    refused(tmp_path, inspect, [tmp_path / "text.npz", "--validate"], "text.npz", "is not an NPZ file", code=2)
+    from stages.common.errors import InputError
+    from stages.common.yaml_file import read_yaml_mapping
+
+    with pytest.raises(InputError, match=r"bin\.yaml: is not a text file \(not UTF-8\); expected a YAML file"):
+        read_yaml_mapping(tmp_path / "bin.yaml")
+    with pytest.raises(InputError, match=r"is a folder; expected a YAML file"):
+        read_yaml_mapping(tmp_path)

@@ -636,6 +636,8 @@ def write_npz(path: str | Path, kind: str, arrays: Mapping[str, Any], prov: dict
 def read_npz(path: str | Path, kind: str | None = None) -> Artifact:
     path = Path(path)
     _exists(path, "NPZ", kind)
+    if not zipfile.is_zipfile(path):  # np.load would try it as a pickle and suggest allow_pickle
+        raise InputError(path, None, "is not an NPZ file (not a zip archive: truncated, or another kind of file)")
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
@@ -738,7 +740,7 @@ def read_mcap(path: str | Path, kind: str | None = None) -> Artifact:
         spec = schema.get("channels", {}).get(topic)
         if spec is None:
             continue  # channels added by a newer minor version are ignored
-        data[topic] = {n: _from_json_column([m.get(n) for m in msgs], s)
+        data[topic] = {n: _column(path, f"{topic}.{n}", [m.get(n) for m in msgs], s)
                        for n, s in spec["fields"].items() if msgs and n in msgs[0]}
     _validate_mcap(str(path), schema, header, data)
     return Artifact(path, header, data)
@@ -766,6 +768,25 @@ def _to_json_lists(arr: np.ndarray) -> list:
         obj[~np.isfinite(arr)] = None
         return obj.tolist()
     return arr.tolist()
+
+
+def _column(path: Path, label: str, values: list, spec: dict) -> np.ndarray:
+    """`_from_json_column`, with a message whose value is missing, of another shape or not a
+    number named in one line (numpy's own error names neither the field nor the message)."""
+    try:
+        return _from_json_column(values, spec)
+    except (ValueError, TypeError):
+        pass
+    first = np.shape(values[0]) if values[0] is not None else None
+    for i, v in enumerate(values):
+        try:
+            ok = v is not None and np.shape(v) == first and _from_json_column([v], spec) is not None
+        except (ValueError, TypeError):
+            ok = False
+        if not ok:
+            raise SchemaError(path, label, f"in message {i}: {v!r:.60} is missing or not a {spec.get('dtype', 'float')} "
+                              f"value of the shape of message 0's ({first})")
+    raise SchemaError(path, label, f"is not a {spec.get('dtype', 'float')} array")
 
 
 def _from_json_column(values: list, spec: dict) -> np.ndarray:

@@ -140,7 +140,7 @@ def run_cmd(policy, reference, scene, out, steps, seed, force, **kw):
 @click.option("--duration", type=FiniteFloat(0.0, 3600.0, min_open=True), default=6.0, show_default=True,
               help="excitation length [s] (SOURCE a reference; sysid's gain errors under sensor noise shrink with it)")
 @click.option("--amplitude", type=FiniteFloat(0.0, 3.1416, min_open=True), default=0.3, show_default=True, help="excitation peak [rad]")
-@click.option("--force-fraction", type=click.FloatRange(0.0, None, min_open=True), default=0.5, show_default=True,
+@click.option("--force-fraction", type=FiniteFloat(0.0, None, min_open=True), default=0.5, show_default=True,
               help="excitation: each servo's peak force, simulated with the scene's dynamics, at most this "
                    "fraction of its limit (a servo at its limit makes sysid's cost jump)")
 @backend_options

@@ -128,6 +128,10 @@ def summarize(path: str | Path) -> dict:
                 if n == "t":
                     times.append(_time_span(topic, arr))
     elif container == "npz":
+        import zipfile
+
+        if not zipfile.is_zipfile(path):  # np.load would try it as a pickle and suggest allow_pickle
+            raise InputError(path, None, "is not an NPZ file (not a zip archive: truncated, or another kind of file)")
         try:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}

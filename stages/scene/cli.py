@@ -48,7 +48,12 @@ def write_scene(task: str, hand: str, out: Path, force: bool = False, visual: bo
 def main(task, hand, out, all_pairs, out_dir, no_visual, check, as_json, force):
     if check:
         return check_hand_cli(task, hand, out, as_json, force)
+    if as_json and not check:
+        raise InputError(None, "--json", "goes with --check (the report as JSON)")
     if all_pairs:
+        given = [name for name, v in (("--task", task), ("--hand", hand), ("--out", out)) if v is not None]
+        if given:  # --all writes every pair under --out-dir: a pair or a file given too would be ignored
+            raise InputError(None, "--all", f"writes every pair under --out-dir; leave out {', '.join(given)}")
         todo = [(t, h, out_dir / f"{t}-{h}" / "scene.xml") for t, h in pairs.pairs()]
     else:
         for name, v in (("--task", task), ("--hand", hand), ("--out", out)):

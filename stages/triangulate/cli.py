@@ -9,7 +9,7 @@ import click
 from click.core import ParameterSource
 
 from stages.common.artifacts import check_output, provenance, write_json, written_together
-from stages.common.cli import Command, force_option, run_cli, seed_option
+from stages.common.cli import Command, FiniteFloat, force_option, run_cli, seed_option
 from stages.common.demo import read_demo, write_demo
 from stages.common.errors import InputError
 
@@ -33,11 +33,11 @@ from .stage import plot_report, triangulate_demo
               help="Temporal smoothing of the 3D keypoints.")
 @click.option("--smooth-window", type=click.IntRange(min=3), default=7, show_default=True,
               help="Savitzky-Golay window [frames] (order 2).")
-@click.option("--oneeuro-min-cutoff", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True, help="One-euro minimum cutoff [Hz].")
-@click.option("--oneeuro-beta", type=click.FloatRange(min=0), default=5.0, show_default=True, help="One-euro speed coefficient [s/m].")
-@click.option("--inlier-px", type=click.FloatRange(min=0, min_open=True), default=12.0, show_default=True,
+@click.option("--oneeuro-min-cutoff", type=FiniteFloat(min=0, min_open=True), default=1.0, show_default=True, help="One-euro minimum cutoff [Hz].")
+@click.option("--oneeuro-beta", type=FiniteFloat(min=0), default=5.0, show_default=True, help="One-euro speed coefficient [s/m].")
+@click.option("--inlier-px", type=FiniteFloat(min=0, min_open=True), default=12.0, show_default=True,
               help="RANSAC inlier threshold on the reprojection error [px].")
-@click.option("--min-confidence", type=click.FloatRange(0, 1), default=0.05, show_default=True,
+@click.option("--min-confidence", type=FiniteFloat(0, 1), default=0.05, show_default=True,
               help="Detections below this confidence are ignored.")
 @click.option("--robust", type=click.Choice(["huber", "none"]), default="huber", show_default=True,
               help="Loss of the nonlinear refinement.")
