@@ -327,3 +327,29 @@ def test_sheet_or_video_never_replaces_an_input(scene, tmp_path):
         assert r.exit_code == 2 and len(lines) == 1 and expect in lines[0], (extra, r.output)
     assert {p: sha256_of(p) for p in (ref, scene_xml)} == before
     assert not out.exists() and not out.with_suffix(".png").exists()
+
+
+def test_a_rollout_in_another_pairs_scene_is_named_by_file_and_episode(scene, tmp_path):
+    """Errors about a rollouts.npz episode name the file and the episode (they read "the
+    reference reference"); the episode's qpos is what is rendered."""
+    from stages.common.artifacts import provenance, write_npz
+    from stages.common.errors import InputError
+    from stages.common.models.scene import build_scene
+    from stages.render.render import load_rollout, render_reference
+
+    arrays, meta = _reference(scene, 8)
+    E, T = 2, 8
+    ob = scene.qpos_object.start
+    qpos = np.repeat(arrays["qpos"][None], E, 0)
+    rollouts = write_npz(tmp_path / "rollouts.npz", "rollouts", {
+        "object_pos": qpos[..., ob:ob + 3], "object_quat": qpos[..., ob + 3:ob + 7], "object_joint": np.zeros((E, T)),
+        "qpos": qpos, "ref_index": np.tile(np.arange(T), (E, 1)), "length": np.array([T, 5]),
+        "success": np.zeros(E, bool), "keypoint_error": np.zeros((E, T))}, provenance("test", {}, [], 0),
+        {"task": "scissors", "hand": "leap", "policy": "zero-residual", "settings": "test", "dt_s": 1 / 30,
+         "reference": str(tmp_path / "missing.npz")})
+    one = load_rollout(rollouts, 1)
+    assert one["qpos"].shape == (5, scene.nq) and one["source"].endswith("rollouts.npz (episode 1)")
+    build_scene("screwdriver", "leap", visual=False).write(tmp_path / "screwdriver.xml")
+    with pytest.raises(InputError, match=r"screwdriver\.xml: field 'task/hand': is a screwdriver-leap scene; the "
+                       r"reference .*rollouts\.npz \(episode 1\) is scissors-leap"):
+        render_reference(one, str(tmp_path / "screwdriver.xml"), width=32, height=24, frames=[0])

@@ -109,7 +109,7 @@ def main(reference, out, sheet, no_sheet, sheet_frames, scene, width, height, fp
     elif episode != 0:
         raise InputError(reference, None, f"--episode {episode} picks an episode of a rollouts.npz; this is "
                          "not one (it has one motion: leave --episode out)")
-    arrays, meta, _ = load_reference(reference)
+    arrays, meta, source = load_reference(reference)
     t = np.asarray(arrays["t"], float) if "t" in arrays else np.arange(len(arrays["qpos"])) / meta.get("rate_hz", fps)
     idx = frame_indices(len(t), meta.get("rate_hz"), fps, stride)
     keep = np.ones(len(idx), bool)
@@ -119,7 +119,7 @@ def main(reference, out, sheet, no_sheet, sheet_frames, scene, width, height, fp
         keep &= t[idx] <= end
     idx = idx[keep]
     if len(idx) == 0:
-        raise InputError(reference, "t", f"no frames between --start {start} and --end {end} (t spans "
+        raise InputError(source, "t", f"no frames between --start {start} and --end {end} (t spans "
                          f"{t[0]:.3f}..{t[-1]:.3f} s)")
     names = () if no_markers else tuple(s.strip() for s in markers.split(",") if s.strip())
     cam = CameraSpec(lookat=lookat, distance=distance, azimuth=azimuth, elevation=elevation, track=track)

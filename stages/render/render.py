@@ -70,8 +70,8 @@ def load_reference(reference: str | Path | Mapping[str, Any]) -> tuple[dict[str,
         return dict(art.data), dict(art.meta), str(reference)
     if hasattr(reference, "data") and hasattr(reference, "meta"):  # an Artifact
         return dict(reference.data), dict(reference.meta), str(getattr(reference, "path", "reference"))
-    arrays = {k: v for k, v in dict(reference).items() if k != "meta"}
-    return arrays, dict(reference.get("meta", {}) or {}), "reference"
+    arrays = {k: v for k, v in dict(reference).items() if k not in ("meta", "source")}
+    return arrays, dict(reference.get("meta", {}) or {}), str(reference.get("source", "the given arrays"))
 
 
 def load_rollout(path: str | Path, episode: int = 0) -> dict[str, Any]:
@@ -89,7 +89,8 @@ def load_rollout(path: str | Path, episode: int = 0) -> dict[str, Any]:
     dt = float(art.meta["dt_s"])
     out: dict[str, Any] = {"qpos": np.asarray(art.data["qpos"][episode, :length], float),
                            "t": np.arange(length) * dt,
-                           "meta": {"task": art.meta["task"], "hand": art.meta["hand"], "rate_hz": 1.0 / dt}}
+                           "meta": {"task": art.meta["task"], "hand": art.meta["hand"], "rate_hz": 1.0 / dt},
+                           "source": f"{path} (episode {episode})"}  # what error messages name
     ref = Path(art.meta["reference"])
     if ref.is_file():
         kp = read_npz(ref, "reference").data["object_keypoints"]
