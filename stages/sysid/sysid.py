@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 
 from stages.common.artifacts import (
+    Artifact,
     atomic_path,
     check_output,
     provenance,
@@ -68,7 +69,7 @@ def env_overrides(delay: int) -> dict:
 MAX_DELAY_STEPS = 20
 
 
-def read_sysid(path: str | Path) -> tuple[HandDynamics, dict]:
+def read_sysid(path: str | Path) -> tuple[HandDynamics, Artifact]:
     """The identified dynamics, checked beyond the schema (JSON Schema lets NaN through every
     bound): one finite value per joint for each parameter, a delay deploy can simulate."""
     art = read_json(path, "sysid")
@@ -83,7 +84,7 @@ def read_sysid(path: str | Path) -> tuple[HandDynamics, dict]:
     if data["delay_steps"] > MAX_DELAY_STEPS:
         raise InputError(path, "data.delay_steps", f"is {data['delay_steps']}, expected 0..{MAX_DELAY_STEPS} control steps")
     d = dict(data, delay=data["delay_steps"])
-    return HandDynamics.from_dict(d), data
+    return HandDynamics.from_dict(d), art
 
 
 def apply_to_scene(sysid: str | Path, scene: str | Path, out: str | Path, overrides: str | Path | None = None,
@@ -95,12 +96,10 @@ def apply_to_scene(sysid: str | Path, scene: str | Path, out: str | Path, overri
     if overrides is not None:
         check_output(overrides, force, (".yaml", ".yml"), inputs=[scene, sysid])
         _check_overrides_replaceable(Path(overrides))
-    dyn, data = read_sysid(sysid)
-    pair = scene_pair(scene)
-    if pair is None:  # a scene without a header: the pair the fit was made for
-        meta = read_json(sysid, "sysid").meta
-        pair = (meta["task"], meta["hand"])
-    task, hand = pair
+    dyn, art = read_sysid(sysid)
+    data = art.data
+    # a scene without a header: the pair the fit was made for
+    task, hand = scene_pair(scene) or (art.meta["task"], art.meta["hand"])
     m = load_model(scene)
     names = [m.actuator(a).name for a in hand_actuators(m)]
     if names != list(data["joint_names"]):
