@@ -318,9 +318,9 @@ def test_sheet_or_video_never_replaces_an_input(scene, tmp_path):
                           (["--sheet", str(scene_xml)], "scene.xml: output must end in .png"),
                           (["--sheet", str(out)], "--sheet is the --out video's path"),
                           (["--out", str(ref)], "video must end in .mp4 or .gif"),
-                          (["--marker-radius", "-1"], "'--marker-radius': must be > 0"),
-                          (["--distance", "nan"], "'--distance': must be > 0"),
-                          (["--sheet-frames", "0"], "'--sheet-frames': must be >= 1"),
+                          (["--marker-radius", "-1"], "'--marker-radius': -1.0 is not in the range x>0"),
+                          (["--distance", "nan"], "'--distance': nan is not a finite number"),
+                          (["--sheet-frames", "0"], "'--sheet-frames': 0 is not in the range x>=1"),
                           (["--episode", "2"], "is not one")):
         r = CliRunner().invoke(main, base + extra)
         lines = [s for s in r.output.splitlines() if s.strip()]

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import click
 
-from stages.common.cli import Command, force_option, run_cli
+from stages.common.cli import Command, FiniteFloat, force_option, run_cli
 from stages.common.errors import InputError
 
 
@@ -35,24 +35,27 @@ def _floats3(ctx, param, value):
     return v
 
 
+_POSITIVE = FiniteFloat(0.0, None, min_open=True)
+
+
 @click.command(cls=Command, help=__doc__)
 @click.argument("reference", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Video to write (.mp4 or .gif).")
 @click.option("--sheet", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="PNG contact sheet (default: the video path with .png).")
 @click.option("--no-sheet", is_flag=True, help="Write no contact sheet.")
-@click.option("--sheet-frames", type=int, default=6, show_default=True, help="Frames on the contact sheet.")
+@click.option("--sheet-frames", type=click.IntRange(min=1), default=6, show_default=True, help="Frames on the contact sheet.")
 @click.option("--scene", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Scene MJCF (e.g. runs/<task>-<hand>/scene.xml; default: built from the reference's task and hand).")
-@click.option("--width", type=int, default=640, show_default=True)
-@click.option("--height", type=int, default=480, show_default=True)
-@click.option("--fps", type=float, default=30.0, show_default=True, help="Video frame rate.")
-@click.option("--stride", type=int, default=None, help="Render every N-th reference frame (default: rate_hz / fps, real time).")
+@click.option("--width", type=click.IntRange(min=1), default=640, show_default=True)
+@click.option("--height", type=click.IntRange(min=1), default=480, show_default=True)
+@click.option("--fps", type=_POSITIVE, default=30.0, show_default=True, help="Video frame rate.")
+@click.option("--stride", type=click.IntRange(min=1), default=None, help="Render every N-th reference frame (default: rate_hz / fps, real time).")
 @click.option("--start", type=float, default=None, help="First time to render [s].")
 @click.option("--end", type=float, default=None, help="Last time to render [s].")
-@click.option("--azimuth", type=float, default=125.0, show_default=True, help="Camera azimuth [deg].")
-@click.option("--elevation", type=float, default=-30.0, show_default=True, help="Camera elevation [deg] (negative looks down).")
-@click.option("--distance", type=float, default=None, help="Camera distance [m] (default: fits the hand and object).")
+@click.option("--azimuth", type=FiniteFloat(), default=125.0, show_default=True, help="Camera azimuth [deg].")
+@click.option("--elevation", type=FiniteFloat(), default=-30.0, show_default=True, help="Camera elevation [deg] (negative looks down).")
+@click.option("--distance", type=_POSITIVE, default=None, help="Camera distance [m] (default: fits the hand and object).")
 @click.option("--lookat", callback=_floats3, default=None, help="Camera target x,y,z [m] (default: the object's mean position).")
 @click.option("--track", is_flag=True, help="Follow the object (lookat = its position each frame).")
 @click.option("--markers", default="object,robot,human", show_default=True,
@@ -60,7 +63,7 @@ def _floats3(ctx, param, value):
 @click.option("--no-markers", is_flag=True, help="Draw no keypoint markers.")
 @click.option("--collision/--no-collision", default=None,
               help="Draw the collision geoms too (default: only for a scene without visual geoms).")
-@click.option("--marker-radius", type=float, default=0.004, show_default=True, help="Marker sphere radius [m].")
+@click.option("--marker-radius", type=_POSITIVE, default=0.004, show_default=True, help="Marker sphere radius [m].")
 @click.option("--episode", type=int, default=0, show_default=True, help="Which episode of a rollouts.npz to render.")
 @force_option
 @run_cli
@@ -95,13 +98,6 @@ def main(reference, out, sheet, no_sheet, sheet_frames, scene, width, height, fp
         if sheet.absolute() == out.absolute():
             raise InputError(sheet, None, "--sheet is the --out video's path; give the contact sheet its own .png")
         check_output(sheet, force, suffix=".png", inputs=inputs, kind="png")
-    for name, value, lowest in (("--fps", fps, 0.0), ("--marker-radius", marker_radius, 0.0),
-                                ("--distance", distance, 0.0)):
-        if value is not None and not value > lowest:  # also NaN
-            raise InputError(None, name, f"must be > 0, got {value}")
-    for name, value in (("--width", width), ("--height", height), ("--sheet-frames", sheet_frames), ("--stride", stride)):
-        if value is not None and value < 1:
-            raise InputError(None, name, f"must be >= 1, got {value}")
     from stages.common.artifacts import read_artifact
 
     if reference.suffix == ".npz" and read_artifact(reference).kind == "rollouts":
