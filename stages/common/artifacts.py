@@ -780,7 +780,8 @@ def _column(path: Path, label: str, values: list, spec: dict) -> np.ndarray:
     first = np.shape(values[0]) if values[0] is not None else None
     for i, v in enumerate(values):
         try:
-            ok = v is not None and np.shape(v) == first and _from_json_column([v], spec) is not None
+            _from_json_column([v], spec)  # raises for a value that is not of the field's dtype
+            ok = v is not None and np.shape(v) == first
         except (ValueError, TypeError):
             ok = False
         if not ok:
