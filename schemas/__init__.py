@@ -13,7 +13,14 @@ checks (`stages.common.schema`):
   nullable field are left alone);
 - ``dims_min`` (npz): a dimension's least size, e.g. ``{"T": 2}``: a motion has two frames or more;
 - ``meta_index`` (npz): a meta integer that indexes a dimension, e.g. ``{"pickup_index": "T"}``;
-- ``meta``: a JSON Schema for the header's free-form ``meta`` object.
+- ``meta``: a JSON Schema for the header's free-form ``meta`` object;
+- ``data`` (json): a JSON Schema for the document's ``data``.
+
+The JSON Schemas are draft 2020-12 with one addition: a number under ``minimum``, ``maximum`` or
+their exclusive forms must also be finite. Python reads ``NaN`` and ``Infinity`` in JSON, and NaN
+compares false with every bound, so a hand-edited ``"success_rate": NaN`` would pass ``[0, 1]``.
+The writers put ``null`` where a value is not finite, and a schema lets ``null`` through where
+that can happen.
 
 For MCAP the JSON Schema of each channel's messages is derived from ``fields`` and registered in
 the file, so any MCAP tool can decode it.

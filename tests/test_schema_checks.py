@@ -86,3 +86,57 @@ def test_json_that_is_not_utf8(tmp_path):
     path = tmp_path / "e.json"
     path.write_bytes(b"\xff\xfe{}")
     assert "e.json: is not valid UTF-8 JSON" in _inspect_line(path)
+
+
+def _evaluation(tmp_path, **data):
+    from stages.common.artifacts import write_json
+
+    n = 2
+    doc = dict(num_episodes=n, success_rate=0.5, keypoint_error_mean_m=0.004, keypoint_error_median_m=0.003,
+               keypoint_error_p95_m=0.009, episode_length_mean_s=2.0, ends={"keypoint_error": 1},
+               episode_success=[True, False], episode_termination=["time_limit", "keypoint_error"],
+               episode_length_steps=[60, 30], episode_keypoint_error_mean_m=[0.003, 0.005], episode_reward=[1.0, 0.5])
+    path = write_json(tmp_path / "evaluation.json", "evaluation", doc, provenance("test", {}, [], 0),
+                      {"task": "scissors", "hand": "leap", "policy": "zero-residual", "settings": "evaluation"})
+    text = path.read_text()
+    for key, value in data.items():  # edited as a user's script would, past the writer's checks
+        text = text.replace(f'"{key}": {json.dumps(doc[key])}', f'"{key}": {value}')
+    path.write_text(text)
+    return path
+
+
+def test_written_evaluation_reads(tmp_path):
+    from stages.common.artifacts import read_json
+
+    assert read_json(_evaluation(tmp_path), "evaluation").data["success_rate"] == 0.5
+
+
+@pytest.mark.parametrize("field, value", [("success_rate", "NaN"), ("keypoint_error_mean_m", "Infinity"),
+                                          ("success_rate", "1.5")])
+def test_bounded_number_that_is_not_finite_or_within(tmp_path, field, value):
+    """JSON as Python reads it admits NaN, which compares false with every bound: a NaN success
+    rate passed a schema of "minimum": 0, "maximum": 1."""
+    from stages.common.artifacts import read_json
+
+    path = _evaluation(tmp_path, **{field: value})
+    assert f'"{field}": {value}' in path.read_text()
+    with pytest.raises(SchemaError) as e:
+        read_json(path, "evaluation")
+    assert e.value.field == f"data.{field}"
+    line = _inspect_line(path)
+    assert "evaluation.json" in line and f"data.{field}" in line
+
+
+def test_evaluation_of_episodes_that_all_diverged_at_once_is_written(tmp_path):
+    """With no finite keypoint error at all the summary's errors are null, not NaN, and the
+    report still writes and reads (the schema refuses NaN where it bounds a number)."""
+    from stages.common.artifacts import read_json, write_json
+    from stages.evaluate.evaluate import Rollouts, summarize
+
+    r = Rollouts(keypoint_error=np.full((2, 3), np.nan), length=np.array([1, 1]), success=np.array([False, False]),
+                 termination=np.array(["nan", "nan"]), reward=np.zeros(2), dt=0.033)
+    summary = summarize(r)
+    assert summary["keypoint_error_mean_m"] is None and summary["ends"]["nan"] == 2
+    path = write_json(tmp_path / "evaluation.json", "evaluation", summary, provenance("test", {}, [], 0),
+                      {"task": "scissors", "hand": "leap", "policy": "p.npz", "settings": "evaluation"})
+    assert read_json(path, "evaluation").data["keypoint_error_p95_m"] is None

@@ -40,7 +40,7 @@ import schemas
 
 from .. import __version__
 from .errors import InputError, OutputExistsError, SchemaError
-from .schema import check_dims, check_fields, check_meta, check_version, message_json_schema
+from .schema import check_dims, check_fields, check_meta, check_version, message_json_schema, validate
 
 HEADER_KEY = "__header__"
 MCAP_HEADER_RECORD = "regrind.header"
@@ -837,7 +837,7 @@ def _validate_json(source: str, schema: dict, doc: dict) -> None:
         import jsonschema
 
         try:
-            jsonschema.validate(doc.get("data"), schema["data"])
+            validate(doc.get("data"), schema["data"])
         except jsonschema.ValidationError as e:
             p = ".".join(str(x) for x in e.absolute_path) or "(root)"
             raise SchemaError(source, f"data.{p}", e.message) from None

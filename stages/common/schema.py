@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from typing import Any, Mapping
 
@@ -21,6 +22,32 @@ def _is_task(value: Any) -> bool:
     from .pairs import tasks
 
     return not isinstance(value, str) or value in tasks()  # a non-string is the "type" keyword's to refuse
+
+
+def _finite_within(keyword_check):
+    """A bound keyword that also refuses NaN and infinities: JSON as Python reads it admits NaN,
+    which compares false with every bound and so passed ``"minimum": 0, "maximum": 1``."""
+
+    def check(validator, bound, instance, schema):
+        if isinstance(instance, float) and not math.isfinite(instance):
+            yield jsonschema.ValidationError(f"{instance} is not a finite number (expected one within its bounds)")
+            return
+        yield from keyword_check(validator, bound, instance, schema)
+
+    return check
+
+
+_BASE = jsonschema.Draft202012Validator
+_Validator = jsonschema.validators.extend(_BASE, {
+    k: _finite_within(_BASE.VALIDATORS[k]) for k in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum")})
+
+
+def validate(instance: Any, schema: Mapping[str, Any], format_checker: jsonschema.FormatChecker | None = None) -> None:
+    """``jsonschema.validate`` for regrind's schemas (draft 2020-12), where a bounded number must
+    also be finite; raises ``jsonschema.ValidationError`` (the most relevant one, as jsonschema's)."""
+    error = jsonschema.exceptions.best_match(_Validator(schema, format_checker=format_checker).iter_errors(instance))
+    if error is not None:
+        raise error
 
 
 def major(version: str) -> int:
@@ -131,7 +158,7 @@ def check_meta(source: str, schema: dict, meta: Any) -> None:
     if meta_schema is None:
         return
     try:
-        jsonschema.validate(meta, meta_schema, format_checker=_FORMATS)
+        validate(meta, meta_schema, format_checker=_FORMATS)
     except jsonschema.ValidationError as e:
         path = ".".join(str(p) for p in e.absolute_path) or "(root)"
         message = e.message

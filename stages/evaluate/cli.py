@@ -107,8 +107,9 @@ def main(reference: Path, policy: Path | None, zero_residual: bool, out: Path, n
     ends = ", ".join(f"{k} {v}" for k, v in summary["ends"].items() if v)
     lift = summary.get("object_lift_max_mean_m")
     lifted = "" if lift is None else f", object lifted {1000 * lift:.1f} mm at most on average"
+    mm = lambda x: "n/a" if x is None else f"{1000 * x:.1f}"  # noqa: E731  (None: no finite error)
     click.echo(f"success {100 * summary['success_rate']:.0f} %, keypoint error mean "
-               f"{1000 * summary['keypoint_error_mean_m']:.1f} mm (p95 {1000 * summary['keypoint_error_p95_m']:.1f}), "
+               f"{mm(summary['keypoint_error_mean_m'])} mm (p95 {mm(summary['keypoint_error_p95_m'])}), "
                f"episodes {summary['episode_length_mean_s']:.2f} s on average{lifted}; ends: {ends}")
     per_step = summary.get("reward_terms_per_step")
     if per_step:

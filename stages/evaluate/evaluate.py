@@ -113,9 +113,10 @@ def summarize(r: Rollouts) -> dict:
     out = {
         "num_episodes": int(len(r.length)),
         "success_rate": float(r.success.mean()),
-        "keypoint_error_mean_m": float(finite.mean()) if finite.size else float("nan"),
-        "keypoint_error_median_m": float(np.median(finite)) if finite.size else float("nan"),
-        "keypoint_error_p95_m": float(np.percentile(finite, 95)) if finite.size else float("nan"),
+        # (None, written as null, where every episode diverged at once: the schema refuses NaN there)
+        "keypoint_error_mean_m": float(finite.mean()) if finite.size else None,
+        "keypoint_error_median_m": float(np.median(finite)) if finite.size else None,
+        "keypoint_error_p95_m": float(np.percentile(finite, 95)) if finite.size else None,
         "episode_keypoint_error_mean_m": [float(x) for x in per_ep],
         "episode_length_steps": [int(x) for x in r.length],
         "episode_length_mean_s": float(r.length.mean() * r.dt),
