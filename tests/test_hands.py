@@ -186,6 +186,8 @@ def _write(tmp_path, edit) -> Path:
         (lambda r: r.update(palm_body="hand"), "palm_body", ["'hand'", "valid bodies", "palm"]),
         (lambda r: r["default_pose"].pop(), "default_pose", ["16 numbers", "15 values"]),
         (lambda r: r["wrist_to_palm"].update(quat=[1, 0, 0]), "wrist_to_palm.quat", ["4 numbers"]),
+        (lambda r: r["wrist_to_palm"].update(pos=[102.1, -37.8, -19.5]), "wrist_to_palm.pos",
+         ["110.6 m long", "in metres", "millimetres"]),
         (lambda r: r["keypoints"][0].update(human="pinky_tip"), "keypoints[0].human", ["pinky_tip", "little_tip"]),
         (lambda r: r["collision_exclude"].append(["palm", "nobody"]), "collision_exclude[12][1]", ["nobody"]),
         (lambda r: r["actuators"]["default"].pop("kd"), "actuators.if_mcp.kd", ["missing"]),

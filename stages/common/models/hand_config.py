@@ -172,6 +172,17 @@ def _num(value, source, fld, *, lo=-math.inf, hi=math.inf) -> float:
     return float(value)
 
 
+# a hand's frames lie within this of each other [m]: a wrist-to-palm offset or a site's offset from
+# its body of 80 (millimetres written as metres) is refused instead of mounting the palm 80 m away
+MAX_OFFSET_M = 0.3
+
+
+def _within_reach(pos: np.ndarray, source, fld) -> None:
+    if np.linalg.norm(pos) > MAX_OFFSET_M:
+        raise InputError(source, fld, f"is {np.linalg.norm(pos):.4g} m long, expected an offset in metres within "
+                         f"{MAX_OFFSET_M} m (millimetres?)")
+
+
 def _vec(value, n, source, fld) -> np.ndarray:
     if not isinstance(value, (list, tuple)) or len(value) != n:
         got = f"{len(value)} values" if isinstance(value, (list, tuple)) else repr(value)
@@ -278,7 +289,9 @@ def load_hand_config(name_or_path: str | Path) -> HandConfig:
             raise InputError(path, fld, "expected {name, body, pos}")
         if not isinstance(s["name"], str):
             raise InputError(path, f"{fld}.name", "expected a string")
-        sites.append(ExtraSite(s["name"], s["body"], tuple(_vec(s["pos"], 3, path, f"{fld}.pos"))))
+        site_pos = _vec(s["pos"], 3, path, f"{fld}.pos")
+        _within_reach(site_pos, path, f"{fld}.pos")
+        sites.append(ExtraSite(s["name"], s["body"], tuple(site_pos)))
 
     # names in the model, from MuJoCo (which also compiles URDF)
     from stages.common.models.hands import model_names
@@ -368,6 +381,7 @@ def load_hand_config(name_or_path: str | Path) -> HandConfig:
     if not isinstance(w2p, dict) or set(w2p) != {"pos", "quat"}:
         raise InputError(path, "wrist_to_palm", "expected {pos: [x, y, z], quat: [w, x, y, z]}")
     pos = _vec(w2p["pos"], 3, path, "wrist_to_palm.pos")
+    _within_reach(pos, path, "wrist_to_palm.pos")
     quat = _vec(w2p["quat"], 4, path, "wrist_to_palm.quat")
     if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
         raise InputError(path, "wrist_to_palm.quat", f"expected a unit quaternion, norm is {np.linalg.norm(quat):.6g}")
