@@ -623,6 +623,13 @@ def test_building_a_scene_leaves_no_mujoco_log_and_mjx_prints_nothing(tmp_path, 
                         "import_mjx_quietly(); import mujoco.mjx"], capture_output=True, text=True,
                        cwd=Path(__file__).resolve().parents[1], env=dict(__import__("os").environ, JAX_PLATFORMS="cpu"))
     assert r.returncode == 0 and r.stdout == "", r.stdout + r.stderr
+    # nor does a stage whose command imports the env (regrind-retarget feedforward printed it)
+    (tmp_path / "bad.npz").write_bytes(b"not an npz")
+    r = subprocess.run([sys.executable, "-c", "import sys; from stages.retarget.cli import main; main(sys.argv[1:])", "feedforward", str(tmp_path / "bad.npz"), "--out",
+                        str(tmp_path / "ff.npz")], capture_output=True, text=True,
+                       cwd=Path(__file__).resolve().parents[1], env=dict(__import__("os").environ, JAX_PLATFORMS="cpu"))
+    assert r.returncode == 2 and "warp" not in r.stdout + r.stderr, r.stdout + r.stderr
+    assert (r.stdout + r.stderr).strip().startswith("error:") and "bad.npz" in r.stderr, r.stdout + r.stderr
 
 
 # -------------------------------------------------------------------------------- pairs that do not match

@@ -214,6 +214,9 @@ def feedforward_cmd(reference, out, scene_path, env_config, knot, horizon, sampl
     `target_offset` (frames x actuators [rad, m]), which the env and deploy add to the targets,
     and OUT's .png (the keypoint error with and without it, the offsets). Settings: the pair's
     env recipe's `feedforward` section. Same inputs and seed, same offsets."""
+    from stages.common.jax_compat import prepare_jax
+
+    prepare_jax()  # (before the env, which imports mjx: it prints its optional warp backend's absence)
     from stages.common.artifacts import check_output
     from stages.common.cli import scene_for_reference
     from stages.env.config import load_config
