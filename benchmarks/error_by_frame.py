@@ -1,0 +1,101 @@
+"""Where along the demo a policy's object keypoint error is: a `regrind-evaluate --rollouts` file's
+per-step error, grouped by the reference frame each step tracked, in equal bins of frames and by
+phase (before the pickup, from the pickup to the use, the use), with the reference's object
+height per bin. A policy with a low median and a high mean error shows here which part of the
+demo carries the tail.
+
+    regrind-evaluate runs/PAIR/reference.npz --policy POLICY --num-episodes 8 --seed 1 \
+        --out /tmp/e.json --rollouts /tmp/rollouts.npz
+    python benchmarks/error_by_frame.py /tmp/rollouts.npz [--reference runs/PAIR/reference.npz]
+        [--bins 12] [--out benchmarks/results/error_by_frame_<pair>.json]
+
+The reference defaults to the one the rollouts' meta names. Pure numpy on the saved arrays: no
+simulation, a second or two.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from results_files import write_json
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+RESULTS = ROOT / "benchmarks" / "results"
+
+
+def _summary(err: np.ndarray) -> dict:
+    v = err[np.isfinite(err)]
+    if v.size == 0:
+        return {"steps": 0, "mean_mm": None, "median_mm": None, "p95_mm": None}
+    return {"steps": int(v.size), "mean_mm": round(1e3 * float(v.mean()), 2),
+            "median_mm": round(1e3 * float(np.median(v)), 2), "p95_mm": round(1e3 * float(np.percentile(v, 95)), 2)}
+
+
+def error_by_frame(keypoint_error: np.ndarray, ref_index: np.ndarray, edges: np.ndarray) -> list[dict]:
+    """Per bin [edges[i], edges[i+1]) of reference frames, the steps that tracked a frame in it
+    (``ref_index`` -1 after an episode's end is in none) and their error's mean, median and p95."""
+    return [{"frames": [int(a), int(b)], **_summary(keypoint_error[(ref_index >= a) & (ref_index < b)])}
+            for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+
+def phase_edges(num_frames: int, pickup_index: int, use_index: int | None) -> dict[str, tuple[int, int]]:
+    """The demo's phases by reference frame: the approach up to the pickup, the carry from the
+    pickup to the use (where the reference names one), and the use to the end."""
+    use = num_frames if use_index is None else int(use_index)
+    return {"before_pickup": (0, int(pickup_index)), "pickup_to_use": (int(pickup_index), use),
+            "use": (use, num_frames)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("rollouts", type=Path)
+    ap.add_argument("--reference", type=Path, default=None)
+    ap.add_argument("--bins", type=int, default=12)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    from stages.common.artifacts import provenance, read_npz
+    from stages.common.errors import InputError
+
+    if args.bins < 1:
+        sys.exit("error: --bins: must be >= 1")
+    try:
+        ro = read_npz(args.rollouts, "rollouts")
+        ref_path = args.reference or Path(ro.meta["reference"])
+        ref = read_npz(ref_path, "reference")
+    except InputError as e:
+        sys.exit(f"error: {e}")
+    err, ri = np.asarray(ro.data["keypoint_error"], float), np.asarray(ro.data["ref_index"])
+    n = len(ref.data["t"])
+    edges = np.linspace(0, n, args.bins + 1).round().astype(int)
+    z = np.asarray(ref.data["object_pos"])[:, 2]
+    bins = error_by_frame(err, ri, edges)
+    for b in bins:
+        b["reference_object_z_m"] = round(float(z[b["frames"][0]:b["frames"][1]].mean()), 4)
+    phases = {k: {"frames": list(v), **_summary(err[(ri >= v[0]) & (ri < v[1])])}
+              for k, v in phase_edges(n, ref.meta["pickup_index"], ref.meta.get("use_index")).items()}
+    pair = f"{ro.meta['task']}-{ro.meta['hand']}"
+    print(f"{pair}: {err.shape[0]} episodes of {ro.meta['policy']}, keypoint error by reference frame")
+    print(f"{'frames':>11} {'steps':>6} {'mean':>6} {'median':>6} {'p95':>6}  {'object z':>8}")
+    fmt = lambda x: "     -" if x is None else f"{x:6.1f}"  # noqa: E731
+    for b in bins:
+        print(f"{b['frames'][0]:5d}-{b['frames'][1]:<5d} {b['steps']:6d} {fmt(b['mean_mm'])} {fmt(b['median_mm'])} "
+              f"{fmt(b['p95_mm'])}  {b['reference_object_z_m']:8.3f}")
+    for k, p in phases.items():
+        print(f"{k:>15}: frames {p['frames'][0]}-{p['frames'][1]}, {p['steps']} steps, mean {fmt(p['mean_mm'])} mm, "
+              f"p95 {fmt(p['p95_mm'])} mm")
+    out = args.out or RESULTS / f"error_by_frame_{pair.replace('-', '_')}.json"
+    write_json(out, {"benchmark": "object keypoint error by reference frame (benchmarks/error_by_frame.py)",
+                     "rollouts": str(args.rollouts), "reference": str(ref_path), "policy": ro.meta["policy"],
+                     "episodes": int(err.shape[0]), "units": "mm; frames are reference frame indices",
+                     "provenance": provenance("error_by_frame", {"bins": args.bins}, [args.rollouts, ref_path], 0),
+                     "bins": bins, "phases": phases})
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,43 @@
+"""benchmarks/error_by_frame.py: a rollouts file's per-step keypoint error grouped by the reference
+frame each step tracked, checked on arrays written by hand with known groups."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def ebf():
+    sys.path.insert(0, str(ROOT / "benchmarks"))  # (its sibling results_files, as a script sees it)
+    spec = importlib.util.spec_from_file_location("error_by_frame", ROOT / "benchmarks" / "error_by_frame.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_steps_group_by_the_frame_they_tracked(ebf):
+    # two episodes; the second ends after 3 steps (NaN error, ref_index -1 after it)
+    ref_index = np.array([[0, 1, 2, 3, 4, 5], [2, 3, 4, -1, -1, -1]])
+    err = np.array([[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], [10.0, 20.0, 30.0, np.nan, np.nan, np.nan]]) * 1e-3
+    bins = ebf.error_by_frame(err, ref_index, np.array([0, 2, 4, 6]))
+    assert [b["frames"] for b in bins] == [[0, 2], [2, 4], [4, 6]]
+    assert [b["steps"] for b in bins] == [2, 4, 3]
+    np.testing.assert_allclose([b["mean_mm"] for b in bins], [1.5, np.mean([3, 4, 10, 20]), np.mean([5, 6, 30])],
+                               atol=0.01)
+    assert bins[1]["median_mm"] == pytest.approx(7.0) and bins[2]["p95_mm"] == pytest.approx(np.percentile([5, 6, 30], 95),
+                                                                                             abs=0.01)
+
+
+def test_a_bin_no_step_reached_has_no_numbers(ebf):
+    bins = ebf.error_by_frame(np.array([[1e-3]]), np.array([[0]]), np.array([0, 1, 2]))
+    assert bins[1] == {"frames": [1, 2], "steps": 0, "mean_mm": None, "median_mm": None, "p95_mm": None}
+
+
+def test_phases_split_at_the_pickup_and_the_use(ebf):
+    assert ebf.phase_edges(961, 271, 556) == {"before_pickup": (0, 271), "pickup_to_use": (271, 556), "use": (556, 961)}
+    assert ebf.phase_edges(300, 100, None)["use"] == (300, 300)
