@@ -186,7 +186,7 @@ def test_apply_checks_the_fit_and_keeps_the_scene_pair(pair, tmp_path):
     good = d / "short.json"
     doc = json.loads(good.read_text())
     for name, edit, expect in (("nan", lambda x: x["data"]["kp_scale"].__setitem__(0, float("nan")),
-                                "data.kp_scale': has a NaN/inf value at index 0"),
+                                "data.kp_scale.0': nan is not a finite number"),  # (the schema's bound)
                                ("short", lambda x: x["data"].__setitem__("damping", x["data"]["damping"][:3]),
                                 f"data.damping': has 3 values, expected {len(s.data['joint_names'])}"),
                                ("delay", lambda x: x["data"].__setitem__("delay_steps", 1000),
