@@ -1,7 +1,8 @@
 """Where along the demo a policy's object keypoint error is: a `regrind-evaluate --rollouts` file's
 per-step error, grouped by the reference frame each step tracked, in equal bins of frames and by
-phase (before the pickup, from the pickup to the use, the use), with the reference's object
-height per bin. A policy with a low median and a high mean error shows here which part of the
+phase (before the pickup, from the pickup to the use, the use), with, per bin, the object's pose
+error split into its origin's distance, its vertical offset (a tool slipping down in the hand)
+and its rotation, and the reference's object height. A policy with a low median and a high mean error shows here which part of the
 demo carries the tail.
 
     regrind-evaluate runs/PAIR/reference.npz --policy POLICY --num-episodes 8 --seed 1 \
@@ -42,6 +43,31 @@ def error_by_frame(keypoint_error: np.ndarray, ref_index: np.ndarray, edges: np.
             for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
 
+def pose_error(object_pos, object_quat, ref_pos, ref_quat) -> dict[str, np.ndarray]:
+    """Per step, the object's pose against the reference frame it tracked: the origin's distance
+    and its vertical offset [m] (negative: below the reference, the tool slipping down in the
+    hand), and the rotation between the two [rad] (wxyz quaternions)."""
+    from stages.common.geometry import quat_conj, quat_mul, quat_to_axis_angle
+
+    d = np.asarray(object_pos) - np.asarray(ref_pos)
+    rel = quat_mul(np.asarray(object_quat), quat_conj(np.asarray(ref_quat)))
+    return {"pos": np.linalg.norm(d, axis=-1), "dz": d[..., 2], "rot": np.linalg.norm(quat_to_axis_angle(rel), axis=-1)}
+
+
+def pose_by_frame(pose: dict[str, np.ndarray], ref_index: np.ndarray, edges: np.ndarray) -> list[dict]:
+    """Per bin of reference frames, the mean of `pose_error`'s parts over the steps in it
+    (millimetres and degrees; None where no step tracked a frame in it)."""
+    def mean(x: np.ndarray, ok: np.ndarray, scale: float) -> float | None:
+        return round(scale * float(x[ok].mean()), 2) if ok.any() else None
+
+    out = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        ok = (ref_index >= a) & (ref_index < b) & np.isfinite(pose["pos"])
+        out.append({"object_pos_error_mm": mean(pose["pos"], ok, 1e3), "object_dz_mm": mean(pose["dz"], ok, 1e3),
+                    "object_rot_error_deg": mean(pose["rot"], ok, 180 / np.pi)})
+    return out
+
+
 def phase_edges(num_frames: int, pickup_index: int, use_index: int | None) -> dict[str, tuple[int, int]]:
     """The demo's phases by reference frame: the approach up to the pickup, the carry from the
     pickup to the use (where the reference names one), and the use to the end."""
@@ -73,17 +99,24 @@ def main(argv=None) -> int:
     edges = np.linspace(0, n, args.bins + 1).round().astype(int)
     z = np.asarray(ref.data["object_pos"])[:, 2]
     bins = error_by_frame(err, ri, edges)
-    for b in bins:
+    safe = np.clip(ri, 0, n - 1)  # (steps after an episode's end: NaN poses, left out by pose_by_frame)
+    pose = pose_error(ro.data["object_pos"], ro.data["object_quat"], np.asarray(ref.data["object_pos"])[safe],
+                      np.asarray(ref.data["object_quat"])[safe])
+    for b, p in zip(bins, pose_by_frame(pose, ri, edges), strict=True):
         b["reference_object_z_m"] = round(float(z[b["frames"][0]:b["frames"][1]].mean()), 4)
+        b.update(p)
     phases = {k: {"frames": list(v), **_summary(err[(ri >= v[0]) & (ri < v[1])])}
               for k, v in phase_edges(n, ref.meta["pickup_index"], ref.meta.get("use_index")).items()}
     pair = f"{ro.meta['task']}-{ro.meta['hand']}"
     print(f"{pair}: {err.shape[0]} episodes of {ro.meta['policy']}, keypoint error by reference frame")
-    print(f"{'frames':>11} {'steps':>6} {'mean':>6} {'median':>6} {'p95':>6}  {'object z':>8}")
+    print(f"{'frames':>11} {'steps':>6} {'mean':>6} {'median':>6} {'p95':>6}  {'origin':>6} {'dz':>6} {'rot':>6}"
+          f"  {'ref z':>6}   (keypoint error, the object origin's distance and vertical offset [mm], "
+          "rotation [deg], the reference object's height [m])")
     fmt = lambda x: "     -" if x is None else f"{x:6.1f}"  # noqa: E731
     for b in bins:
         print(f"{b['frames'][0]:5d}-{b['frames'][1]:<5d} {b['steps']:6d} {fmt(b['mean_mm'])} {fmt(b['median_mm'])} "
-              f"{fmt(b['p95_mm'])}  {b['reference_object_z_m']:8.3f}")
+              f"{fmt(b['p95_mm'])}  {fmt(b['object_pos_error_mm'])} {fmt(b['object_dz_mm'])} "
+              f"{fmt(b['object_rot_error_deg'])}  {b['reference_object_z_m']:6.3f}")
     for k, p in phases.items():
         print(f"{k:>15}: frames {p['frames'][0]}-{p['frames'][1]}, {p['steps']} steps, mean {fmt(p['mean_mm'])} mm, "
               f"p95 {fmt(p['p95_mm'])} mm")

@@ -41,3 +41,21 @@ def test_a_bin_no_step_reached_has_no_numbers(ebf):
 def test_phases_split_at_the_pickup_and_the_use(ebf):
     assert ebf.phase_edges(961, 271, 556) == {"before_pickup": (0, 271), "pickup_to_use": (271, 556), "use": (556, 961)}
     assert ebf.phase_edges(300, 100, None)["use"] == (300, 300)
+
+
+def test_pose_error_of_a_known_offset_and_turn(ebf):
+    """The object 6 mm beside and 8 mm below its reference, turned 90 degrees about z: origin
+    distance 10 mm, vertical offset -8 mm, rotation pi/2 (wxyz quaternions)."""
+    ref_q = np.array([[1.0, 0.0, 0.0, 0.0], [np.cos(0.2), np.sin(0.2), 0.0, 0.0]])  # (the second tilted about x)
+    turn = np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])
+    from stages.common.geometry import quat_mul
+
+    obj_q = quat_mul(np.tile(turn, (2, 1)), ref_q)
+    ref_p = np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.1]])
+    p = ebf.pose_error(ref_p + [0.006, 0.0, -0.008], obj_q, ref_p, ref_q)
+    np.testing.assert_allclose(p["pos"], 0.010, atol=1e-12)
+    np.testing.assert_allclose(p["dz"], -0.008, atol=1e-12)
+    np.testing.assert_allclose(p["rot"], np.pi / 2, atol=1e-9)
+    rows = ebf.pose_by_frame({k: np.stack([v, v]) for k, v in p.items()}, np.array([[0, 1], [1, -1]]), np.array([0, 1, 2, 3]))
+    assert rows[0] == {"object_pos_error_mm": 10.0, "object_dz_mm": -8.0, "object_rot_error_deg": 90.0}
+    assert rows[2] == {"object_pos_error_mm": None, "object_dz_mm": None, "object_rot_error_deg": None}
