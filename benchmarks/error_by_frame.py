@@ -28,19 +28,20 @@ sys.path.insert(0, str(ROOT))
 RESULTS = ROOT / "benchmarks" / "results"
 
 
-def _summary(err: np.ndarray) -> dict:
-    v = err[np.isfinite(err)]
-    if v.size == 0:
-        return {"steps": 0, "mean_mm": None, "median_mm": None, "p95_mm": None}
-    return {"steps": int(v.size), "mean_mm": round(1e3 * float(v.mean()), 2),
-            "median_mm": round(1e3 * float(np.median(v)), 2), "p95_mm": round(1e3 * float(np.percentile(v, 95)), 2)}
+def _mm(summary: dict) -> dict:
+    """`stages.evaluate.phases.error_summary` in millimetres, rounded for the table."""
+    mm = lambda x: None if x is None else round(1e3 * x, 2)  # noqa: E731
+    return {"steps": summary["steps"], "mean_mm": mm(summary["mean_m"]), "median_mm": mm(summary["median_m"]),
+            "p95_mm": mm(summary["p95_m"])}
 
 
 def error_by_frame(keypoint_error: np.ndarray, ref_index: np.ndarray, edges: np.ndarray) -> list[dict]:
     """Per bin [edges[i], edges[i+1]) of reference frames, the steps that tracked a frame in it
     (``ref_index`` -1 after an episode's end is in none) and their error's mean, median and p95."""
-    return [{"frames": [int(a), int(b)], **_summary(keypoint_error[(ref_index >= a) & (ref_index < b)])}
-            for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    from stages.evaluate.phases import keypoint_error_by_phase
+
+    bins = {i: (int(a), int(b)) for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True))}
+    return [{"frames": v["frames"], **_mm(v)} for v in keypoint_error_by_phase(keypoint_error, ref_index, bins).values()]
 
 
 def pose_error(object_pos, object_quat, ref_pos, ref_quat) -> dict[str, np.ndarray]:
@@ -66,14 +67,6 @@ def pose_by_frame(pose: dict[str, np.ndarray], ref_index: np.ndarray, edges: np.
         out.append({"object_pos_error_mm": mean(pose["pos"], ok, 1e3), "object_dz_mm": mean(pose["dz"], ok, 1e3),
                     "object_rot_error_deg": mean(pose["rot"], ok, 180 / np.pi)})
     return out
-
-
-def phase_edges(num_frames: int, pickup_index: int, use_index: int | None) -> dict[str, tuple[int, int]]:
-    """The demo's phases by reference frame: the approach up to the pickup, the carry from the
-    pickup to the use (where the reference names one), and the use to the end."""
-    use = num_frames if use_index is None else int(use_index)
-    return {"before_pickup": (0, int(pickup_index)), "pickup_to_use": (int(pickup_index), use),
-            "use": (use, num_frames)}
 
 
 def main(argv=None) -> int:
@@ -105,8 +98,10 @@ def main(argv=None) -> int:
     for b, p in zip(bins, pose_by_frame(pose, ri, edges), strict=True):
         b["reference_object_z_m"] = round(float(z[b["frames"][0]:b["frames"][1]].mean()), 4)
         b.update(p)
-    phases = {k: {"frames": list(v), **_summary(err[(ri >= v[0]) & (ri < v[1])])}
-              for k, v in phase_edges(n, ref.meta["pickup_index"], ref.meta.get("use_index")).items()}
+    from stages.evaluate.phases import keypoint_error_by_phase, phase_frames
+
+    phases = {k: {"frames": v["frames"], **_mm(v)} for k, v in keypoint_error_by_phase(
+        err, ri, phase_frames(n, ref.meta["pickup_index"], ref.meta.get("use_index"))).items()}
     pair = f"{ro.meta['task']}-{ro.meta['hand']}"
     print(f"{pair}: {err.shape[0]} episodes of {ro.meta['policy']}, keypoint error by reference frame")
     print(f"{'frames':>11} {'steps':>6} {'mean':>6} {'median':>6} {'p95':>6}  {'origin':>6} {'dz':>6} {'rot':>6}"

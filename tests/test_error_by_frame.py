@@ -38,9 +38,19 @@ def test_a_bin_no_step_reached_has_no_numbers(ebf):
     assert bins[1] == {"frames": [1, 2], "steps": 0, "mean_mm": None, "median_mm": None, "p95_mm": None}
 
 
-def test_phases_split_at_the_pickup_and_the_use(ebf):
-    assert ebf.phase_edges(961, 271, 556) == {"before_pickup": (0, 271), "pickup_to_use": (271, 556), "use": (556, 961)}
-    assert ebf.phase_edges(300, 100, None)["use"] == (300, 300)
+def test_phases_split_at_the_pickup_and_the_use():
+    from stages.evaluate.phases import keypoint_error_by_phase, phase_frames
+
+    assert phase_frames(961, 271, 556) == {"before_pickup": (0, 271), "pickup_to_use": (271, 556), "use": (556, 961)}
+    assert phase_frames(300, 100, None)["use"] == (300, 300)
+    assert phase_frames(300, 100, 50)["pickup_to_use"] == (100, 100)  # (a use before the pickup: none)
+    ref_index = np.array([[0, 1, 2, 3, 4, 5, -1]])
+    err = np.array([[1.0, 1.0, 2.0, 4.0, 8.0, 8.0, np.nan]]) * 1e-3
+    got = keypoint_error_by_phase(err, ref_index, phase_frames(6, 2, 4))
+    assert {k: (v["frames"], v["steps"]) for k, v in got.items()} == {
+        "before_pickup": ([0, 2], 2), "pickup_to_use": ([2, 4], 2), "use": ([4, 6], 2)}
+    np.testing.assert_allclose([got[k]["mean_m"] for k in got], [1e-3, 3e-3, 8e-3], rtol=1e-12)
+    assert keypoint_error_by_phase(err, ref_index, {"none": (6, 9)})["none"]["mean_m"] is None
 
 
 def test_pose_error_of_a_known_offset_and_turn(ebf):

@@ -140,3 +140,23 @@ def test_evaluation_of_episodes_that_all_diverged_at_once_is_written(tmp_path):
     path = write_json(tmp_path / "evaluation.json", "evaluation", summary, provenance("test", {}, [], 0),
                       {"task": "scissors", "hand": "leap", "policy": "p.npz", "settings": "evaluation"})
     assert read_json(path, "evaluation").data["keypoint_error_p95_m"] is None
+
+
+def test_evaluation_reports_the_error_per_phase(tmp_path):
+    """summarize's keypoint_error_by_phase: the steps that tracked frames before the pickup, from it
+    to the use, and in the use, each phase's mean of them; written and read back by the schema."""
+    from stages.common.artifacts import read_json, write_json
+    from stages.evaluate.evaluate import Rollouts, summarize
+
+    ref_index = np.array([[0, 2, 4, 6, 8], [1, 3, 5, -1, -1]])
+    err = np.array([[1, 1, 3, 5, 5], [1, 3, 3, np.nan, np.nan]]) * 1e-3
+    r = Rollouts(keypoint_error=err, length=np.array([5, 3]), success=np.array([True, False]),
+                 termination=np.array(["", "keypoint_error"]), reward=np.ones(2), dt=0.033,
+                 ref_index=ref_index, pickup_index=2, use_index=6, num_frames=10)
+    path = write_json(tmp_path / "evaluation.json", "evaluation", summarize(r), provenance("test", {}, [], 0),
+                      {"task": "scissors", "hand": "leap", "policy": "p.npz", "settings": "evaluation"})
+    got = read_json(path, "evaluation").data["keypoint_error_by_phase"]
+    assert {k: (v["frames"], v["steps"]) for k, v in got.items()} == {
+        "before_pickup": ([0, 2], 2), "pickup_to_use": ([2, 6], 4), "use": ([6, 10], 2)}
+    np.testing.assert_allclose([got[k]["mean_m"] for k in ("before_pickup", "pickup_to_use", "use")],
+                               [1e-3, 2.5e-3, 5e-3], rtol=1e-12)

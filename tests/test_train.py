@@ -278,6 +278,12 @@ def test_evaluate_policy_report(pair, trained, tmp_path):
         # before / after the pickup split the steps: "all" lies between them (or is the one present)
         parts = [x for x in (v["before_pickup"], v["after_pickup"]) if x is not None]
         assert min(parts) - 1e-6 <= v["all"] <= max(parts) + 1e-6
+    # the phases split the steps too: their counts add up, and the steps' mean is their weighted mean
+    by_phase = d["keypoint_error_by_phase"]
+    assert [by_phase[k]["frames"] for k in ("before_pickup", "pickup_to_use", "use")][0][0] == 0
+    assert sum(v["steps"] for v in by_phase.values()) == steps
+    assert sum(v["steps"] * v["mean_m"] for v in by_phase.values() if v["steps"]) / steps == pytest.approx(
+        d["keypoint_error_mean_m"], rel=1e-6)
     assert rep.meta["policy"].endswith("policy.npz") and rep.meta["settings"] == "evaluation"
     assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
     # one of --policy / --zero-residual

@@ -111,6 +111,10 @@ def main(reference: Path, policy: Path | None, zero_residual: bool, out: Path, n
     click.echo(f"success {100 * summary['success_rate']:.0f} %, keypoint error mean "
                f"{mm(summary['keypoint_error_mean_m'])} mm (p95 {mm(summary['keypoint_error_p95_m'])}), "
                f"episodes {summary['episode_length_mean_s']:.2f} s on average{lifted}; ends: {ends}")
+    by_phase = summary.get("keypoint_error_by_phase")
+    if by_phase:
+        click.echo("keypoint error mean by phase: " + ", ".join(
+            f"{k.replace('_', ' ')} {mm(v['mean_m'])} mm" for k, v in by_phase.items() if v["frames"][1] > v["frames"][0]))
     per_step = summary.get("reward_terms_per_step")
     if per_step:
         fmt = lambda x: "-" if x is None else f"{x:.2f}"  # noqa: E731

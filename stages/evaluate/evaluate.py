@@ -17,6 +17,8 @@ import numpy as np
 
 from stages.env.tracking import TERMINATIONS
 
+from .phases import keypoint_error_by_phase, phase_frames
+
 
 @dataclass
 class Rollouts:
@@ -35,6 +37,8 @@ class Rollouts:
     # policy earns where, e.g. its fingertips' term before the pickup, which success and error miss
     reward_terms: dict[str, np.ndarray] | None = None
     pickup_index: int | None = None  # the reference frame of the pickup (ref_index >= it: after)
+    use_index: int | None = None  # the reference frame where the use (cut, turn) begins
+    num_frames: int | None = None  # the reference's frames
 
     def trajectories(self, layout) -> dict[str, np.ndarray]:
         """Per episode and policy step: object_pos (N, S, 3), object_quat (N, S, 4, wxyz),
@@ -99,10 +103,11 @@ def rollout(env, num_episodes: int, seed: int = 0, policy=None, prepare=None) ->
     terms = {k.removeprefix("reward/"): np.where(alive, v, 0.0).T for k, v in recs.items() if k.startswith("reward/")}
     t_ref = np.asarray(env.ref.t)
     pickup = int(np.searchsorted(t_ref, float(env.ref.t_pickup) - 1e-6))  # the first frame at or after it
+    use = int(np.searchsorted(t_ref, float(env.ref.t_use) - 1e-6))
     return Rollouts(keypoint_error=err, length=length, success=recs["success"][last, cols] > 0.5,
                     termination=term.astype(str), reward=np.where(alive, recs["reward"], 0.0).sum(axis=0),
                     dt=float(env.dt), qpos=qpos, ref_index=ref_index, object_lift=lift, reward_terms=terms,
-                    pickup_index=pickup)
+                    pickup_index=pickup, use_index=use, num_frames=len(t_ref))
 
 
 def summarize(r: Rollouts) -> dict:
@@ -130,6 +135,9 @@ def summarize(r: Rollouts) -> dict:
         out["object_lift_max_mean_m"] = float(np.mean(r.object_lift))
     if r.reward_terms:
         out["reward_terms_per_step"] = reward_terms_per_step(r)
+    if r.pickup_index is not None and r.num_frames is not None:
+        out["keypoint_error_by_phase"] = keypoint_error_by_phase(r.keypoint_error, r.ref_index, phase_frames(
+            r.num_frames, r.pickup_index, r.use_index))
     return out
 
 
