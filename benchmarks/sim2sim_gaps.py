@@ -6,12 +6,13 @@ of MJX and what breaks it.
         [--reference REF.npz]   # the reference the policy trained on (default: the pair's training reference in RUN)
 
         [--integrator euler]    # the scene with another integrator than its own (implicitfast)
+        [--substeps 4]          # physics steps per training step (deploy --substeps: a finer step)
 
 Writes ``benchmarks/results/sim2sim_gaps_<pair>[_<label>].json`` (per gap: successes over the
 seeds, ticks whose targets the safety layer clamped); a label names the
 policy (``before``, ``after`` the sysid-informed retraining); ``--integrator`` adds
-``_<integrator>``: a numerics check, whether a policy's transfer hangs on the integrator (the
-screwdriver-wuji policy's does, README "Screwdriver-wuji out of MJX").
+``_<integrator>`` and ``--substeps`` ``_substeps<K>``: numerics checks, whether a policy's transfer
+hangs on the integrator or the step (at the training step it does, README "The physics step").
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def main() -> None:
     ap.add_argument("--label", default=None, help="names the output (sim2sim_gaps_<pair>_<label>.json)")
     ap.add_argument("--integrator", choices=sorted(INTEGRATORS), default=None,
                     help="run the scene with this integrator instead of its own")
+    ap.add_argument("--substeps", type=int, default=1, help="physics steps per training physics step")
     args = ap.parse_args()
     meta = read_policy(args.policy).meta
     reference = args.reference or training_reference(args.run, meta["task"], meta["hand"])
@@ -62,25 +64,26 @@ def main() -> None:
         scene = args.run / f".scene_{args.integrator}.{os.getpid()}.xml"
         scene.write_text(spec.to_xml())
     try:
-        rows = _run_gaps(args.policy, reference, scene, args.seeds)
+        rows = _run_gaps(args.policy, reference, scene, args.seeds, args.substeps)
     finally:
         if args.integrator:
             scene.unlink(missing_ok=True)
-    label = "".join(f"_{x}" for x in (args.label, args.integrator) if x)
+    label = "".join(f"_{x}" for x in (args.label, args.integrator, args.substeps > 1 and f"substeps{args.substeps}")
+                    if x)
     out = RESULTS / f"sim2sim_gaps_{args.run.name.replace('-', '_')}{label}.json"
     write_json(out, {"benchmark": "a policy in deploy's sim backend under the sim-to-sim gap's elements",
                      "policy": str(args.policy), "reference": str(reference), "pair": args.run.name,
-                     "integrator": args.integrator or "the scene's", "machine": platform.machine(), "results": rows})
+                     "integrator": args.integrator or "the scene's", "substeps": args.substeps, "machine": platform.machine(), "results": rows})
     print(f"wrote {out}")
 
 
-def _run_gaps(policy: Path, reference: Path, scene: Path, seeds: int) -> list[dict]:
+def _run_gaps(policy: Path, reference: Path, scene: Path, seeds: int, substeps: int = 1) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, gap in GAPS.items():
             wins, clamped = 0, []
             for seed in range(seeds):
-                _, s = run_policy(policy, reference, scene, Path(tmp) / f"{seed}.mcap", gaps=SimGaps(**gap),
+                _, s = run_policy(policy, reference, scene, Path(tmp) / f"{seed}.mcap", gaps=SimGaps(**gap, substeps=substeps),
                                   seed=seed, force=True)
                 wins += bool(s["success"])
                 clamped.append(int(s["clamped_ticks"]))

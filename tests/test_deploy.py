@@ -275,7 +275,8 @@ def test_bad_gaps_and_outputs_are_refused_before_the_episode(pair, tmp_path):
                           (["--friction-scale", "0"], "'--friction-scale': 0.0 is not in the range x>0"),
                           (["--object-mass-scale", "inf"], "'--object-mass-scale': inf is not a finite number"),
                           (["--damping-scale", "-1"], "'--damping-scale': -1.0 is not in the range x>=0"),
-                          (["--mocap-latency", "-0.5"], "'--mocap-latency': -0.5 is not in the range x>=0")):
+                          (["--mocap-latency", "-0.5"], "'--mocap-latency': -0.5 is not in the range x>=0"),
+                          (["--substeps", "0"], "'--substeps': 0 is not in the range 1<=x<=32")):
         r = CliRunner().invoke(main, run + extra)
         assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1 and expect in r.output, (extra, r.output)
     replay = ["replay", str(ref), "--out", str(out), "--no-realtime"]
@@ -312,3 +313,32 @@ def test_unstable_physics_ends_the_episode_with_one_line(pair):
     robot.sim.d.qvel[:] = np.nan
     with pytest.raises(RegrindError, match=r"sim: the physics went unstable at t = 0\.033 s"):
         robot.wait_until(2 * robot.period)
+
+
+def test_substeps_refine_the_physics_step_and_keep_the_control_period(pair):
+    """--substeps K: the physics step dt / K, K x the steps per control period, the same period and
+    clock; the object dropped from rest falls 0.5 g t^2 (free flight, an analytic case) closer to
+    the analytic value at the finer step; a K the backend does not take is one line."""
+    from stages.common.artifacts import read_npz
+    from stages.common.errors import InputError
+    from stages.deploy.sim import SimGaps, SimRobot
+
+    d, scene, ref, _ = pair
+    qpos = read_npz(ref).data["qpos"][0].copy()
+    falls = {}
+    for k in (1, 4):
+        robot = SimRobot(scene, qpos, dt=1 / 120, decimation=4, gaps=SimGaps(substeps=k))
+        assert robot.m.opt.timestep == pytest.approx(1 / 120 / k) and robot.sim.decimation == 4 * k
+        assert robot.period == pytest.approx(4 / 120)
+        robot.start(np.zeros(robot.m.nu))
+        oa = robot._obj_qadr
+        robot.sim.d.qpos[oa + 2] += 0.5  # (lifted clear of the table and the hand)
+        z0 = robot.sim.d.qpos[oa + 2]
+        robot.wait_until(robot.period)
+        assert robot.now() == pytest.approx(robot.period)
+        falls[k] = z0 - robot.sim.d.qpos[oa + 2]
+    exact = 0.5 * 9.81 * (4 / 120) ** 2
+    assert abs(falls[4] - exact) < abs(falls[1] - exact) and falls[4] == pytest.approx(exact, rel=0.15)
+    for bad in (0, 33, 2.5):
+        with pytest.raises(InputError, match="--substeps"):
+            SimGaps(substeps=bad)

@@ -27,6 +27,8 @@ def backend_options(f):
                      help="sim: pace the loop by the wall clock (--no-realtime: as fast as it computes)"),
         click.option("--dry-run", is_flag=True, help="compute and log everything, send nothing"),
         click.option("--delay", type=click.IntRange(0, 20), default=0, help="sim: actuation delay [control steps]"),
+        click.option("--substeps", type=click.IntRange(1, 32), default=1, show_default=True,
+                     help="sim: physics steps per training physics step (a finer step; the control period stays)"),
         click.option("--kp-scale", type=_POSITIVE, default=1.0, help="sim: hand kp factor"),
         click.option("--kd-scale", type=_NON_NEGATIVE, default=1.0, help="sim: hand kv factor"),
         click.option("--damping-scale", type=_NON_NEGATIVE, default=1.0, help="sim: joint damping factor"),
@@ -73,7 +75,8 @@ def _gaps(kw):
                    armature=kw["armature_scale"], frictionloss=kw["frictionloss_scale"], friction=kw["friction_scale"],
                    object_mass=kw["object_mass_scale"], mocap_pos_noise=kw["mocap_pos_noise"],
                    mocap_rot_noise=kw["mocap_rot_noise"], mocap_latency=kw["mocap_latency"],
-                   mocap_stop_at=kw["mocap_stop_at"], joint_noise=kw["joint_noise"], effort_noise=kw["effort_noise"])
+                   mocap_stop_at=kw["mocap_stop_at"], joint_noise=kw["joint_noise"], effort_noise=kw["effort_noise"],
+                   substeps=kw["substeps"])
 
 
 def _pose7(text: str | None, option: str):

@@ -6,6 +6,10 @@ between the training model and a real system made explicit (all of them go into 
   and joint dynamics (`stages.common.hand_sim.HandDynamics`), or ``dynamics`` given per joint;
 - ``friction``: factor on every geom's sliding friction; ``object_mass``: factor on the object's
   masses and inertias;
+- ``substeps``: physics steps per training physics step (dt / substeps, decimation x substeps:
+  the same control period). A real system is continuous; at the training step (8.3 ms) MuJoCo's
+  implicitfast lets grips slip that hold at 1-2 ms (README, Deploy, "The physics step"), so a
+  transfer check runs the stand-in at a finer step;
 - mocap: samples at ``mocap_rate`` (one per physics step at most) with Gaussian ``mocap_pos_noise``
   [m] and ``mocap_rot_noise`` [rad], delivered ``mocap_latency`` [s] late, and stopping for good at
   ``mocap_stop_at`` [s] (a fault); ``joint_noise`` [rad] on the encoders and ``effort_noise`` [N m] on the torque (current)
@@ -32,6 +36,8 @@ from stages.common.rates import MOCAP_RATE_HZ
 
 from .backend import Joints, ObjectPose
 
+MAX_SUBSTEPS = 32  # (0.26 ms at the 8.3 ms training step)
+
 
 @dataclass
 class SimGaps:
@@ -52,6 +58,7 @@ class SimGaps:
     effort_noise: float = 0.0
     joints_stop_at: float | None = None
     dynamics: dict | None = field(default=None)  # per-joint HandDynamics.to_dict(); overrides the factors
+    substeps: int = 1  # physics steps per training physics step (the stand-in's time resolution)
 
     def __post_init__(self) -> None:
         # checked before anything runs: a NaN, zero or negative factor makes MuJoCo unstable or
@@ -61,6 +68,9 @@ class SimGaps:
         for name in ("kd", "damping", "armature", "frictionloss", "mocap_pos_noise", "mocap_rot_noise",
                      "mocap_latency", "joint_noise", "effort_noise"):
             _check_gap(name, getattr(self, name), positive=False)
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) \
+                or not 1 <= self.substeps <= MAX_SUBSTEPS:
+            raise InputError(None, "--substeps", f"must be an integer in 1..{MAX_SUBSTEPS}, got {self.substeps!r}")
         for name in ("mocap_stop_at", "joints_stop_at"):
             if getattr(self, name) is not None:
                 _check_gap(name, getattr(self, name), positive=False)
@@ -113,7 +123,7 @@ class SimRobot:
         nominal = nominal_dynamics(self.m)
         dyn = HandDynamics.from_dict(g.dynamics) if g.dynamics is not None else scaled(
             nominal, g.kp, g.kd, g.damping, g.armature, g.frictionloss, g.delay)
-        self.sim = ControlSim(self.m, dt, decimation, dyn.with_(delay=g.delay))
+        self.sim = ControlSim(self.m, dt / g.substeps, decimation * g.substeps, dyn.with_(delay=g.delay))
         self.qpos0 = np.asarray(qpos0, np.float64)
         self.rng = np.random.default_rng(seed)
         self._mocap: list[tuple[float, np.ndarray, np.ndarray, float]] = []
