@@ -35,12 +35,17 @@ def _mm(summary: dict) -> dict:
             "p95_mm": mm(summary["p95_m"])}
 
 
+def _bins(edges: np.ndarray) -> dict[int, tuple[int, int]]:
+    """Bins of reference frames [edges[i], edges[i+1]) as the phases `keypoint_error_by_phase` takes."""
+    return {i: (int(a), int(b)) for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True))}
+
+
 def error_by_frame(keypoint_error: np.ndarray, ref_index: np.ndarray, edges: np.ndarray) -> list[dict]:
     """Per bin [edges[i], edges[i+1]) of reference frames, the steps that tracked a frame in it
     (``ref_index`` -1 after an episode's end is in none) and their error's mean, median and p95."""
     from stages.evaluate.phases import keypoint_error_by_phase
 
-    bins = {i: (int(a), int(b)) for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True))}
+    bins = _bins(edges)
     return [{"frames": v["frames"], **_mm(v)} for v in keypoint_error_by_phase(keypoint_error, ref_index, bins).values()]
 
 
@@ -58,15 +63,14 @@ def pose_error(object_pos, object_quat, ref_pos, ref_quat) -> dict[str, np.ndarr
 def pose_by_frame(pose: dict[str, np.ndarray], ref_index: np.ndarray, edges: np.ndarray) -> list[dict]:
     """Per bin of reference frames, the mean of `pose_error`'s parts over the steps in it
     (millimetres and degrees; None where no step tracked a frame in it)."""
-    def mean(x: np.ndarray, ok: np.ndarray, scale: float) -> float | None:
-        return round(scale * float(x[ok].mean()), 2) if ok.any() else None
+    from stages.evaluate.phases import keypoint_error_by_phase
 
-    out = []
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
-        ok = (ref_index >= a) & (ref_index < b) & np.isfinite(pose["pos"])
-        out.append({"object_pos_error_mm": mean(pose["pos"], ok, 1e3), "object_dz_mm": mean(pose["dz"], ok, 1e3),
-                    "object_rot_error_deg": mean(pose["rot"], ok, 180 / np.pi)})
-    return out
+    bins = _bins(edges)
+    parts = {name: keypoint_error_by_phase(pose[k], ref_index, bins) for name, k in
+             (("object_pos_error_mm", "pos"), ("object_dz_mm", "dz"), ("object_rot_error_deg", "rot"))}
+    scale = {"object_pos_error_mm": 1e3, "object_dz_mm": 1e3, "object_rot_error_deg": 180 / np.pi}
+    return [{name: None if parts[name][i]["mean_m"] is None else round(scale[name] * parts[name][i]["mean_m"], 2)
+             for name in parts} for i in bins]
 
 
 def main(argv=None) -> int:
