@@ -70,17 +70,14 @@ MAX_DELAY_STEPS = 20
 
 
 def read_sysid(path: str | Path) -> tuple[HandDynamics, Artifact]:
-    """The identified dynamics, checked beyond the schema (JSON Schema lets NaN through every
-    bound): one finite value per joint for each parameter, a delay deploy can simulate."""
+    """The identified dynamics, checked beyond the schema (whose bounds refuse NaN and inf in
+    every parameter): one value per joint for each parameter, a delay deploy can simulate."""
     art = read_json(path, "sysid")
     data = art.data
     n = len(data["joint_names"])
     for k in PARAMS:
-        v = np.asarray(data[k], dtype=np.float64)
-        if v.shape != (n,):
-            raise InputError(path, f"data.{k}", f"has {v.size} values, expected {n} (one per data.joint_names)")
-        if not np.all(np.isfinite(v)):
-            raise InputError(path, f"data.{k}", f"has a NaN/inf value at index {int(np.argmax(~np.isfinite(v)))}")
+        if len(data[k]) != n:
+            raise InputError(path, f"data.{k}", f"has {len(data[k])} values, expected {n} (one per data.joint_names)")
     if data["delay_steps"] > MAX_DELAY_STEPS:
         raise InputError(path, "data.delay_steps", f"is {data['delay_steps']}, expected 0..{MAX_DELAY_STEPS} control steps")
     d = dict(data, delay=data["delay_steps"])
