@@ -130,6 +130,20 @@ def test_sysid_with_sensor_noise_is_within_the_issue_tolerances(pair):
         assert np.all(z < 4.0), (k, z.round(2))
 
 
+def test_sysid_of_a_finer_stepped_hand_finds_the_delay_and_reads_weaker_gains(pair):
+    """A hand stepped at dt / 4 (deploy --substeps 4: nearer a continuous one) fitted at the training
+    step: the delay is still found exactly, and what the fit makes of the step is gains no stronger
+    than the hidden ones, some weaker (README Sysid, "A hand stepped finer than the model":
+    benchmarks/sysid_step_bias.py measured kp x0.65-1.0 of the hidden on LEAP; with this gap's lighter
+    armature the light joints read down to x0.46, the flexion joints at x0.89-1.0)."""
+    s = fit(pair, replay(pair, "substeps4", 0, 3, "--substeps", "4"), "substeps4.json", "--no-plot").data
+    assert s["delay_steps"] == HIDDEN["delay"]
+    kp = np.array(s["kp_scale"]) / HIDDEN["kp"]
+    assert np.all(kp < 1.05) and np.all(kp > 0.3) and kp.min() < 0.9, dict(zip(s["joint_names"], kp.round(3),
+                                                                               strict=True))
+    assert s["rms"]["q_after_rad"] < 0.2 * s["rms"]["q_before_rad"]
+
+
 def test_bad_logs_are_one_line(pair, tmp_path):
     from stages.sysid.cli import main
 
