@@ -6,8 +6,8 @@ from the robot.
     python benchmarks/sysid_step_bias.py runs/screwdriver-leap [--substeps 1 4 8] [--seed 0]
 
 Per step and hidden gap (none; the Makefile's delay 2 and gains x0.8): the identified delay, the
-per-joint kp and kd scales against the hidden ones, and the joint and effort RMS before and after
-the fit. At K = 1 the fit recovers the hidden system exactly (`tests/test_sysid.py`); at K > 1
+per-joint kp and kd scales against the scene's own gains (so x0.8 where a gains-x0.8 hand is read
+right), and the joint and effort RMS before and after the fit. At K = 1 the fit recovers the hidden system exactly (`tests/test_sysid.py`); at K > 1
 what it finds beyond the gap is the gains under which the coarse step best reproduces the finer
 one: the training step's equivalents, which a fine-tune in the identified scene should use, not
 the servos' datasheet values. Writes ``benchmarks/results/sysid_step_bias_<pair>.json``.
